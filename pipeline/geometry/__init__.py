@@ -1,0 +1,25 @@
+"""Poses and rotations: wxyz quaternions, ``T_a_b`` maps b-coordinates into a."""
+
+from .poses import (
+    as_matrix,
+    compose,
+    from_matrix,
+    invert,
+    normalize_quat,
+    pose,
+    rotation_angle_deg,
+    slerp,
+    transform_points,
+)
+
+__all__ = [
+    "as_matrix",
+    "compose",
+    "from_matrix",
+    "invert",
+    "normalize_quat",
+    "pose",
+    "rotation_angle_deg",
+    "slerp",
+    "transform_points",
+]
