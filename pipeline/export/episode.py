@@ -1,0 +1,136 @@
+"""The values that cross from ``r2r2r generate`` into the dataset writer.
+
+:class:`DatasetSpec` fixes the dataset's schema once per run (cameras, image
+size, joints, action space); :class:`RenderedEpisode` is one rendered,
+kinematically consistent episode, ready to be written frame by frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+ActionSpace = Literal["joint", "eef_absolute", "eef_delta"]
+ACTION_SPACES: tuple[ActionSpace, ...] = ("joint", "eef_absolute", "eef_delta")
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """The schema of one generated dataset, fixed for the whole run.
+
+    Attributes:
+        fps: Control rate of the planned trajectories, frames per second.
+        cameras: Rendered camera names; each becomes ``observation.images.<name>``.
+        height: Image height in pixels.
+        width: Image width in pixels.
+        joint_names: Every robot joint in ``qpos`` order (gripper joints included).
+        n_eef: Number of end-effectors (1, or 2 for a bimanual robot).
+        action: ``"joint"`` (next-step joint targets, gripper absolute),
+            ``"eef_absolute"`` or ``"eef_delta"`` (xyz + 6D rotation + gripper per
+            end-effector; the delta is to the next step, in the world frame).
+        robot: Robot name, as in ``task.json`` ``plan.robot.name``.
+        joint_limits: ``(lo, hi)`` per joint (rad or m), stored in the dataset so
+            ``r2r2r validate`` does not need the robot model; None looks them up
+            with ``pipeline.plan.get_robot`` when the writer opens.
+        use_videos: Store images as video (LeRobot's default) rather than PNG frames.
+    """
+
+    fps: float
+    cameras: tuple[str, ...]
+    height: int
+    width: int
+    joint_names: tuple[str, ...]
+    n_eef: int
+    action: ActionSpace = "joint"
+    robot: str = "panda"
+    joint_limits: tuple[tuple[float, float], ...] | None = None
+    use_videos: bool = True
+
+    def __post_init__(self) -> None:
+        if self.action not in ACTION_SPACES:
+            raise ValueError(f"action must be one of {ACTION_SPACES}, not {self.action!r}")
+        if self.fps <= 0 or self.height <= 0 or self.width <= 0 or self.n_eef <= 0:
+            raise ValueError("fps, height, width and n_eef must be positive")
+        if not self.cameras or not self.joint_names:
+            raise ValueError("a dataset needs at least one camera and one joint")
+        if self.joint_limits is not None and len(self.joint_limits) != len(self.joint_names):
+            raise ValueError("joint_limits needs one (lo, hi) pair per joint")
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedEpisode:
+    """One rendered episode, every array indexed by frame ``t`` in ``[0, T)``.
+
+    Attributes:
+        index: Episode index in the run (the plan's episode index); unique.
+        seed: The seed this episode was planned and rendered with.
+        images: Camera name -> ``(T, H, W, 3) uint8`` RGB frames.
+        joint_names: Joint names in ``qpos`` column order.
+        qpos: ``(T, J) float32`` joint positions (rad or m), gripper joints included.
+        gripper: ``(T,) float32`` gripper command in [0 = open, 1 = closed].
+        T_world_eef: ``(T, E, 7) float32`` end-effector poses, wxyz_xyz, world frame.
+        T_world_part: ``(T, P, 7) float32`` part poses, wxyz_xyz, world frame.
+        part_ids: Part ids in ``T_world_part`` order.
+        randomisation: What was randomised for this episode (JSON-able).
+        fps: Frames per second (must equal the dataset's).
+        task: The language instruction (``task.json`` ``instruction``).
+        phase: Optional ``(T,) uint8`` plan phase (0 approach, 1 close, 2 transport,
+            3 open, 4 retreat); lets ``r2r2r validate`` check the transport phase.
+        grasped: Optional part id held by each end-effector during transport.
+        source_demo: Optional name of the demo this episode was made from.
+    """
+
+    index: int
+    seed: int
+    images: dict[str, np.ndarray]
+    joint_names: tuple[str, ...]
+    qpos: np.ndarray
+    gripper: np.ndarray
+    T_world_eef: np.ndarray
+    T_world_part: np.ndarray
+    part_ids: tuple[str, ...]
+    randomisation: dict[str, Any]
+    fps: float
+    task: str
+    phase: np.ndarray | None = None
+    grasped: tuple[str | None, ...] = field(default=())
+    source_demo: str = ""
+
+    @property
+    def length(self) -> int:
+        """Number of frames ``T``."""
+        return int(self.qpos.shape[0])
+
+    def check(self, spec: DatasetSpec) -> None:
+        """Raise ValueError when this episode does not fit ``spec`` or its arrays disagree."""
+        t = self.length
+        if t < 2:
+            raise ValueError(f"episode {self.index} has {t} frames; at least 2 are needed")
+        if tuple(self.joint_names) != tuple(spec.joint_names):
+            raise ValueError(
+                f"episode {self.index} joints {self.joint_names} != dataset joints {spec.joint_names}"
+            )
+        if abs(float(self.fps) - float(spec.fps)) > 1e-6:
+            raise ValueError(f"episode {self.index} fps {self.fps} != dataset fps {spec.fps}")
+        shapes = {
+            "qpos": (self.qpos.shape, (t, len(spec.joint_names))),
+            "gripper": (self.gripper.shape, (t,)),
+            "T_world_eef": (self.T_world_eef.shape, (t, spec.n_eef, 7)),
+            "T_world_part": (self.T_world_part.shape, (t, len(self.part_ids), 7)),
+        }
+        if self.phase is not None:
+            shapes["phase"] = (self.phase.shape, (t,))
+        for cam in spec.cameras:
+            if cam not in self.images:
+                raise ValueError(f"episode {self.index} has no images for camera '{cam}'")
+            shapes[f"images[{cam}]"] = (self.images[cam].shape, (t, spec.height, spec.width, 3))
+        for name, (got, want) in shapes.items():
+            if tuple(got) != tuple(want):
+                raise ValueError(
+                    f"episode {self.index} {name} has shape {tuple(got)}, expected {want}"
+                )
+        for cam in spec.cameras:
+            if self.images[cam].dtype != np.uint8:
+                raise ValueError(f"episode {self.index} images[{cam}] must be uint8")
