@@ -36,7 +36,9 @@ class ProgressEvent:
 ProgressFn = Callable[[ProgressEvent], None]
 
 
-def report(progress: ProgressFn | None, stage: str, done: float, total: float, message: str = "") -> None:
+def report(
+    progress: ProgressFn | None, stage: str, done: float, total: float, message: str = ""
+) -> None:
     """Send one event if anyone listens."""
     if progress is not None:
         progress(ProgressEvent(stage, done, total, message))

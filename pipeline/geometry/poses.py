@@ -31,12 +31,16 @@ def normalize_quat(wxyz: npt.ArrayLike) -> FloatArray:
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
-def pose(wxyz: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0), xyz: npt.ArrayLike = (0.0, 0.0, 0.0)) -> FloatArray:
+def pose(
+    wxyz: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0), xyz: npt.ArrayLike = (0.0, 0.0, 0.0)
+) -> FloatArray:
     """Build a ``(..., 7)`` pose from a wxyz quaternion and a translation in metres."""
     q = normalize_quat(wxyz)
     t = np.asarray(xyz, dtype=np.float64)
-    q, t = np.broadcast_arrays(q, np.broadcast_to(t, q.shape[:-1] + (3,)))
-    return np.concatenate([q, t], axis=-1)
+    batch = np.broadcast_shapes(q.shape[:-1], t.shape[:-1])
+    return np.concatenate(
+        [np.broadcast_to(q, (*batch, 4)), np.broadcast_to(t, (*batch, 3))], axis=-1
+    )
 
 
 def _se3(T: npt.ArrayLike) -> vtf.SE3:
@@ -52,7 +56,7 @@ def from_matrix(M: npt.ArrayLike) -> FloatArray:
     """``(..., 4, 4)`` homogeneous matrices (rotation orthonormal) to ``(..., 7)`` poses."""
     M = np.asarray(M, dtype=np.float64)
     q = Rotation.from_matrix(M[..., :3, :3].reshape(-1, 3, 3)).as_quat(scalar_first=True)
-    q = q.reshape(M.shape[:-2] + (4,))
+    q = q.reshape((*M.shape[:-2], 4))
     return np.concatenate([normalize_quat(q), M[..., :3, 3]], axis=-1)
 
 
@@ -77,10 +81,11 @@ def transform_points(T_a_b: npt.ArrayLike, p_b: npt.ArrayLike) -> FloatArray:
 
 def rotation_angle_deg(wxyz_a: npt.ArrayLike, wxyz_b: npt.ArrayLike) -> FloatArray:
     """Geodesic angle between two (batches of) rotations, in degrees, in [0, 180]."""
-    qa = normalize_quat(wxyz_a)
-    qb = normalize_quat(wxyz_b)
-    dot = np.abs(np.sum(qa * qb, axis=-1))
-    return np.degrees(2.0 * np.arccos(np.clip(dot, -1.0, 1.0)))
+    qa = vtf.SO3(normalize_quat(wxyz_a))
+    qb = vtf.SO3(normalize_quat(wxyz_b))
+    rel = np.asarray((qa.inverse() @ qb).wxyz)
+    # atan2 keeps precision near 0 where arccos of the dot product does not.
+    return np.degrees(2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0])))
 
 
 def slerp(wxyz_a: npt.ArrayLike, wxyz_b: npt.ArrayLike, s: npt.ArrayLike) -> FloatArray:

@@ -61,7 +61,9 @@ class Task(StrictModel):
     @classmethod
     def _name(cls, v: str) -> str:
         if not TASK_NAME.match(v):
-            raise ValueError("use lower-case letters, digits, '-' and '_' (at most 64, starting alphanumeric)")
+            raise ValueError(
+                "use lower-case letters, digits, '-' and '_' (at most 64, starting alphanumeric)"
+            )
         return v
 
     def section_json(self, section: str) -> str:
@@ -96,7 +98,9 @@ def parse_task(text: str, source: str = "task.json") -> Task:
     try:
         raw: Any = json.loads(text, parse_constant=_reject_constant)
     except ValueError as exc:
-        raise R2R2RError(f"{source} is not valid JSON ({exc}); fix it or delete it to start over") from None
+        raise R2R2RError(
+            f"{source} is not valid JSON ({exc}); fix it or delete it to start over"
+        ) from None
     if not isinstance(raw, dict):
         raise R2R2RError(f"{source} must hold a JSON object")
     version = raw.get("schema_version")
@@ -120,7 +124,9 @@ def load_task(path: Path) -> Task:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise R2R2RError(f"{path} not found; create the task first (r2r2r demo, or the app's 'new task')") from None
+        raise R2R2RError(
+            f"{path} not found; create the task first (r2r2r demo, or the app's 'new task')"
+        ) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise R2R2RError(f"cannot read {path}: {exc}") from None
     return parse_task(text, source=str(path))
@@ -139,7 +145,9 @@ def save_task(task: Task, path: Path) -> None:
     try:
         write_text_atomic(Path(path), text)
     except OSError as exc:
-        raise R2R2RError(f"cannot save {path}: {exc.strerror or exc}; free space or fix permissions") from None
+        raise R2R2RError(
+            f"cannot save {path}: {exc.strerror or exc}; free space or fix permissions"
+        ) from None
 
 
 def _check_finite(value: Any) -> None:

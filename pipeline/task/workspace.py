@@ -38,7 +38,9 @@ class Workspace:
         """
         path = Path(root).expanduser().resolve()
         if not path.is_dir():
-            raise R2R2RError(f"task folder {path} does not exist; create it with 'r2r2r demo' or the app")
+            raise R2R2RError(
+                f"task folder {path} does not exist; create it with 'r2r2r demo' or the app"
+            )
         if not (path / "task.json").is_file():
             raise R2R2RError(f"{path} has no task.json; is it a task folder?")
         return Workspace(path)

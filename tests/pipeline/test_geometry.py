@@ -1,0 +1,87 @@
+"""Property tests of the pose maths everything rests on."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from pipeline.geometry import (
+    as_matrix,
+    compose,
+    from_matrix,
+    invert,
+    normalize_quat,
+    pose,
+    rotation_angle_deg,
+    slerp,
+    transform_points,
+)
+
+quats = arrays(np.float64, 4, elements=st.floats(-1, 1)).filter(lambda q: np.linalg.norm(q) > 0.1)
+vecs = arrays(np.float64, 3, elements=st.floats(-2, 2))
+poses = st.builds(pose, quats, vecs)
+
+
+def _close(a: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> bool:
+    """Poses equal up to the quaternion sign."""
+    same = np.allclose(a, b, atol=tol)
+    flipped = np.allclose(np.concatenate([-a[:4], a[4:]]), b, atol=tol)
+    return bool(same or flipped)
+
+
+@settings(max_examples=100, deadline=None)
+@given(poses)
+def test_inverse_composes_to_identity(T: np.ndarray) -> None:
+    assert _close(compose(T, invert(T)), pose())
+    assert _close(compose(invert(T), T), pose())
+
+
+@settings(max_examples=100, deadline=None)
+@given(poses, poses, poses)
+def test_composition_is_associative_and_matches_matrices(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray
+) -> None:
+    assert _close(compose(compose(A, B), C), compose(A, compose(B, C)), 1e-8)
+    assert np.allclose(as_matrix(compose(A, B)), as_matrix(A) @ as_matrix(B), atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(poses, arrays(np.float64, (5, 3), elements=st.floats(-1, 1)))
+def test_matrix_round_trip_and_point_transform(T: np.ndarray, p: np.ndarray) -> None:
+    assert _close(from_matrix(as_matrix(T)), T, 1e-9)
+    M = as_matrix(T)
+    assert np.allclose(transform_points(T, p), p @ M[:3, :3].T + M[:3, 3])
+
+
+@settings(max_examples=100, deadline=None)
+@given(quats)
+def test_normalised_quaternions_are_unit_and_canonical(q: np.ndarray) -> None:
+    n = normalize_quat(q)
+    assert np.isclose(np.linalg.norm(n), 1.0)
+    assert n[0] >= 0.0
+    assert rotation_angle_deg(n, q) < 1e-5
+
+
+@settings(max_examples=100, deadline=None)
+@given(quats, quats, st.floats(0, 1))
+def test_slerp_hits_endpoints_and_stays_on_the_geodesic(
+    a: np.ndarray, b: np.ndarray, s: float
+) -> None:
+    out = slerp(a, b, [0.0, s, 1.0])
+    assert rotation_angle_deg(out[0], a) < 1e-6
+    assert rotation_angle_deg(out[2], b) < 1e-6
+    total = rotation_angle_deg(a, b)
+    assert np.isclose(
+        rotation_angle_deg(a, out[1]) + rotation_angle_deg(out[1], b), total, atol=1e-4
+    )
+    assert np.allclose(np.linalg.norm(out, axis=-1), 1.0)
+
+
+def test_zero_quaternion_is_refused() -> None:
+    try:
+        normalize_quat([0.0, 0.0, 0.0, 0.0])
+    except ValueError:
+        return
+    raise AssertionError("a zero quaternion must raise")
