@@ -1,0 +1,77 @@
+"""Smooth, human-like motion: minimum-jerk timing, pose blends with a lift arc, look-at cameras."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial.transform import Rotation
+
+from ..geometry.poses import pose, slerp
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def min_jerk(s: npt.ArrayLike) -> FloatArray:
+    """Minimum-jerk profile ``10 s^3 - 15 s^4 + 6 s^5`` of ``s`` clipped to [0, 1]."""
+    s = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def phase(t: float, start: float, stop: float) -> float:
+    """Where ``t`` lies in ``[start, stop]``, as a minimum-jerk fraction in [0, 1]."""
+    return float(min_jerk((t - start) / max(stop - start, 1e-9)))
+
+
+def blend(
+    T_a: FloatArray,
+    T_b: FloatArray,
+    s: float,
+    *,
+    lift: float = 0.0,
+    tilt_axis: FloatArray | None = None,
+    tilt_deg: float = 0.0,
+) -> FloatArray:
+    """Pose between ``T_a`` (s=0) and ``T_b`` (s=1): straight line plus ``lift * sin(pi s)`` in z.
+
+    An optional extra rotation of ``tilt_deg * sin(pi s)`` about the world
+    ``tilt_axis`` makes the carried object wobble like a hand-held one while
+    keeping both end poses exact.
+    """
+    q = slerp(T_a[:4], T_b[:4], [s])[0]
+    bump = float(np.sin(np.pi * s))
+    if tilt_axis is not None and tilt_deg:
+        q = (Rotation.from_rotvec(np.radians(tilt_deg * bump) * np.asarray(tilt_axis)) * Rotation.from_quat(q, scalar_first=True)).as_quat(
+            scalar_first=True
+        )
+    xyz = (1 - s) * T_a[4:] + s * T_b[4:] + np.array([0.0, 0.0, lift * bump])
+    return pose(q, xyz)
+
+
+def look_at(eye: npt.ArrayLike, target: npt.ArrayLike, roll_deg: float = 0.0) -> FloatArray:
+    """OpenCV ``T_world_cam`` (7,) at ``eye`` looking at ``target`` (x right, y down, z forward), world z up."""
+    eye = np.asarray(eye, np.float64)
+    z = np.asarray(target, np.float64) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=1)
+    if roll_deg:
+        R = R @ Rotation.from_rotvec([0, 0, np.radians(roll_deg)]).as_matrix()
+    return pose(Rotation.from_matrix(R).as_quat(scalar_first=True), eye)
+
+
+def rot_z(deg: float) -> FloatArray:
+    """wxyz quaternion of a rotation by ``deg`` about world z."""
+    return Rotation.from_rotvec([0.0, 0.0, np.radians(deg)]).as_quat(scalar_first=True)
+
+
+def quat_from_axes(x: npt.ArrayLike, z: npt.ArrayLike) -> FloatArray:
+    """wxyz quaternion of the frame with given x and (approximately) z axes, re-orthonormalised."""
+    x = np.asarray(x, np.float64)
+    x /= np.linalg.norm(x)
+    z = np.asarray(z, np.float64)
+    z = z - np.dot(z, x) * x
+    z /= np.linalg.norm(z)
+    y = np.cross(z, x)
+    return Rotation.from_matrix(np.stack([x, y, z], axis=1)).as_quat(scalar_first=True)
