@@ -6,7 +6,7 @@ from typing import Annotated
 
 from pydantic import Field
 
-from ._base import FrameRange, Pose, StrictModel
+from ._base import FrameRange, Pose, Positive, StrictModel
 
 
 class PoseFix(StrictModel):
@@ -30,3 +30,7 @@ class TrackSettings(StrictModel):
     fixes: list[PoseFix] = Field(default_factory=list)
     bad: list[BadRange] = Field(default_factory=list)
     min_confidence: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+    # The demo camera's focal length in pixels at the demo's resolution; None: the scan phone's.
+    focal_px: Positive | None = None
+    # Run hand detection on every n-th frame (keypoints are interpolated in between).
+    hands_every: Annotated[int, Field(ge=1, le=10)] = 2

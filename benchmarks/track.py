@@ -1,0 +1,231 @@
+"""Benchmark of ``r2r2r track`` on the five synthetic example tasks, against their ground truth.
+
+Prints, per task and overall, each figure next to its target (the issue's):
+rotation error median <= 1 deg and p95 <= 3 deg; translation error median <=
+2% of the object size; frames without a pose < 2%; grasped part right (both
+hands in the bimanual task); grasp frame within 3 frames; joint axis error <=
+3 deg and the right type; speed >= 10 fps (2 cores, 640x480, hands included).
+
+The assets come from ``pipeline.reconstruct`` when it is installed, else from
+the ground-truth fixture ``tests/pipeline/track/gt_assets.py`` (said in the
+output). The reconstructed world is aligned to the ground-truth world by the
+similarity that maps the reconstructed scan cameras onto the true ones, and
+each part's frame by its scan-time pose, before errors are taken.
+
+Usage: ``python benchmarks/track.py [--size small|full] [--tasks a,b] [--root DIR]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.geometry import as_matrix  # noqa: E402
+from pipeline.task import Workspace  # noqa: E402
+
+TASKS = ("pick_toy", "mug_coffee_maker", "open_drawer", "turn_faucet", "lift_box_bimanual")
+
+
+def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity ``dst ~ s R src + t`` (least squares)."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U @ Vt))
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / (a**2).sum(1).mean())
+    return s, R, mu_d - s * R @ mu_s
+
+
+def _assets(ws: Workspace) -> str:
+    if importlib.util.find_spec("pipeline.reconstruct") is not None:
+        from pipeline.reconstruct import run_reconstruct  # pyright: ignore[reportMissingImports]
+
+        run_reconstruct(ws)
+        return "pipeline.reconstruct"
+    from tests.pipeline.track.gt_assets import build_gt_assets
+
+    build_gt_assets(ws)
+    return "ground-truth fixture (reconstruct not landed)"
+
+
+def _rot_err_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    cos = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+def evaluate(ws: Workspace) -> dict:
+    """Errors of ``ws``'s track/ against its ground_truth/."""
+    gt = ws.ground_truth_dir
+    scene = json.loads((gt / "scene.json").read_text())
+    demo = np.load(gt / "demo.npz")
+    cams_gt = json.loads((gt / "scan_cameras.json").read_text())
+    cams = json.loads((ws.assets_dir / "cameras.json").read_text())
+    parts = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
+    tr = np.load(ws.track_dir / "track.npz")
+    events = json.loads((ws.track_dir / "events.json").read_text())
+    report = json.loads((ws.track_dir / "report.json").read_text())
+
+    # World alignment: reconstructed scan cameras -> true scan cameras.
+    gt_centres = {
+        im["file"]: as_matrix(np.asarray(im["T_world_cam"]))[:3, 3] for im in cams_gt["images"]
+    }
+    pairs = [
+        (as_matrix(np.asarray(im["T_world_cam"]))[:3, 3], gt_centres[im["file"]])
+        for im in cams["images"]
+        if im.get("T_world_cam") is not None and im["file"] in gt_centres
+    ]
+    s, R, t = _umeyama(np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]))
+    S = np.eye(4)
+    S[:3, :3], S[:3, 3] = R, t
+
+    def to_gt(T: np.ndarray) -> np.ndarray:
+        out = np.array(T, copy=True)
+        out[..., :3, 3] *= s
+        return S @ out
+
+    names_gt = [str(n) for n in demo["part_names"]]
+    ids = [int(i) for i in tr["part_ids"]]
+    by_id = {int(p["id"]): p for p in parts}
+    T_track = to_gt(as_matrix(tr["T_world_part"]))  # (F, P, 4, 4)
+    T_true = as_matrix(demo["T_world_part"])
+    F = min(len(T_track), len(T_true))
+    out: dict = {"parts": {}, "fps": report["fps"], "camera_source": report["camera_source"]}
+    rot_all, trans_all = [], []
+    for k, pid in enumerate(ids):
+        name = by_id[pid]["name"]
+        g = names_gt.index(name)
+        T_rec_scan = to_gt(as_matrix(np.asarray(by_id[pid]["T_world_part"])))
+        T_gt_scan = as_matrix(np.asarray(scene["parts"][g]["T_world_part_scan"]))
+        offset = np.linalg.inv(T_gt_scan) @ T_rec_scan  # rec part frame in the gt part frame
+        truth = T_true[:F, g] @ offset
+        est = T_track[:F, k]
+        rot = _rot_err_deg(est[:, :3, :3], truth[:, :3, :3])
+        size = float(np.linalg.norm(np.asarray(by_id[pid]["extent"]) * s))
+        trans = np.linalg.norm(est[:, :3, 3] - truth[:, :3, 3], axis=1) / size
+        rot_all.append(rot)
+        trans_all.append(trans)
+        out["parts"][name] = {
+            "rot_median": float(np.median(rot)),
+            "rot_p95": float(np.percentile(rot, 95)),
+            "trans_median_pct": 100 * float(np.median(trans)),
+            "no_pose_pct": 100 * float(1 - tr["valid"][:F, k].mean()),
+        }
+    rot_c, trans_c = np.concatenate(rot_all), np.concatenate(trans_all)
+    out["rot_median"] = float(np.median(rot_c))
+    out["rot_p95"] = float(np.percentile(rot_c, 95))
+    out["trans_median_pct"] = 100 * float(np.median(trans_c))
+    out["no_pose_pct"] = 100 * float(1 - tr["valid"].mean())
+    hands = {h["hand"]: h for h in events["hands"]}
+    out["grasp"] = {}
+    for hand, part in scene["grasped"].items():
+        e = hands.get(hand)
+        out["grasp"][hand] = {
+            "part_ok": e is not None and e["part"] == part,
+            "grasp_err": None if e is None else abs(e["grasp_frame"] - scene["grasp_frame"][hand]),
+            "release_err": None
+            if e is None
+            else abs(e["release_frame"] - scene["release_frame"][hand]),
+            "source": None if e is None else e.get("source"),
+        }
+    out["joints"] = {}
+    for j in scene["joints"]:
+        est = next((e for e in events["joints"] if e["child"] == j["child"]), None)
+        if est is None:
+            out["joints"][j["child"]] = {"type_ok": False, "axis_err_deg": None}
+            continue
+        a = R @ np.asarray(est["axis_world"]) / np.linalg.norm(est["axis_world"])
+        b = np.asarray(j["axis_world"]) / np.linalg.norm(j["axis_world"])
+        ang = float(np.degrees(np.arccos(np.clip(abs(a @ b), -1, 1))))
+        out["joints"][j["child"]] = {
+            "type_ok": est["type"] == j["type"],
+            "axis_err_deg": ang,
+            "type": est["type"],
+        }
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", default="small", choices=("small", "full"))
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument(
+        "--root", default=None, help="where the example tasks are built (default: a temp folder)"
+    )
+    args = ap.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from pipeline.synthetic import build_example
+    from pipeline.track import run_track
+
+    root = Path(args.root) if args.root else Path(tempfile.mkdtemp(prefix="r2r2r-bench-track-"))
+    results = {}
+    source = ""
+    for name in args.tasks.split(","):
+        ws = build_example(name, root / name, size=args.size)
+        source = _assets(ws)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            run_track(ws, use_cache=False)
+        res = evaluate(ws)
+        res["wall_s"] = time.perf_counter() - t0
+        results[name] = res
+        g = " ".join(
+            f"{h}:{'ok' if v['part_ok'] else 'WRONG'}/grasp±{v['grasp_err']}/release±{v['release_err']}({v['source']})"
+            for h, v in res["grasp"].items()
+        )
+        j = " ".join(
+            f"{c}:{v.get('type')}/{v['axis_err_deg']:.2f}deg"
+            if v["axis_err_deg"] is not None
+            else f"{c}:missing"
+            for c, v in res["joints"].items()
+        )
+        print(
+            f"{name:18s} rot med {res['rot_median']:.2f} p95 {res['rot_p95']:.2f} deg | trans med {res['trans_median_pct']:.2f}% | "
+            f"no pose {res['no_pose_pct']:.1f}% | {res['fps']:.1f} fps | cam {res['camera_source']} | {g} {j}",
+            flush=True,
+        )
+        for part, v in res["parts"].items():
+            print(
+                f"    {part:14s} rot med {v['rot_median']:.2f} p95 {v['rot_p95']:.2f} | trans med {v['trans_median_pct']:.2f}% | no pose {v['no_pose_pct']:.1f}%"
+            )
+    rm = max(r["rot_median"] for r in results.values())
+    rp = max(r["rot_p95"] for r in results.values())
+    tm = max(r["trans_median_pct"] for r in results.values())
+    npct = max(r["no_pose_pct"] for r in results.values())
+    parts_ok = all(v["part_ok"] for r in results.values() for v in r["grasp"].values())
+    gerr = max((v["grasp_err"] or 0) for r in results.values() for v in r["grasp"].values())
+    jerr = [v["axis_err_deg"] for r in results.values() for v in r["joints"].values()]
+    jtype = all(v["type_ok"] for r in results.values() for v in r["joints"].values())
+    fps = min(r["fps"] for r in results.values())
+    print(f"\ntrack benchmark ({args.size}; assets from {source}; worst task per figure):")
+    print(f"  rotation error median  {rm:6.2f} deg   (target <= 1)")
+    print(f"  rotation error p95     {rp:6.2f} deg   (target <= 3)")
+    print(f"  translation median     {tm:6.2f} %     (target <= 2% of object size)")
+    print(f"  frames without a pose  {npct:6.2f} %     (target < 2)")
+    print(f"  grasped part right     {parts_ok!s:>6}       (target: every task, both hands)")
+    print(f"  grasp frame error      {gerr:6d} frames (target <= 3)")
+    print(
+        f"  joint axis error       {max(jerr) if jerr else float('nan'):6.2f} deg   (target <= 3), types right: {jtype}"
+    )
+    print(
+        f"  speed                  {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; contended machine)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+"""``r2r2r track``: 6-DoF part tracks, hands, grasp events and joints from the demo video."""
+
+from .articulation import Joint, constrain, fit_joint
+from .camera import CameraEstimate, estimate_camera
+from .follow import Observation, Tracker, TrackerSettings
+from .hands import GraspEvent, HandDetection, HandDetector, nearest_part, onset_and_stop
+from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
+from .smooth import SmoothedTrack, SmoothSettings, confidence, low_confidence_segments, smooth_track
+from .stage import TrackResult, TrackWarning, run_track
+from .video import VideoInfo, iter_frames, probe_video
+
+__all__ = [
+    "CameraEstimate",
+    "Features",
+    "GraspEvent",
+    "HandDetection",
+    "HandDetector",
+    "Joint",
+    "Matcher",
+    "Observation",
+    "PoseFit",
+    "SmoothSettings",
+    "SmoothedTrack",
+    "TrackResult",
+    "TrackWarning",
+    "Tracker",
+    "TrackerSettings",
+    "VideoInfo",
+    "confidence",
+    "constrain",
+    "detect_features",
+    "estimate_camera",
+    "fit_joint",
+    "initialise_parts",
+    "iter_frames",
+    "low_confidence_segments",
+    "nearest_part",
+    "onset_and_stop",
+    "probe_video",
+    "run_track",
+    "smooth_track",
+]

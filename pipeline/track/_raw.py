@@ -1,0 +1,189 @@
+"""The raw pass over the video: per-frame measurements before any temporal processing.
+
+Kept apart from :mod:`.stage` so it can be cached in ``cache/track_raw.npz``:
+re-running ``track`` after the user only edited ``task.track`` (fixes, bad
+ranges, threshold) re-smooths without decoding the video again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from ..errors import R2R2RError
+from ..progress import ProgressFn, report
+from ._assets import SceneModel
+from .follow import Tracker, TrackerSettings
+from .hands import HandDetection, HandDetector
+from .initialise import PoseFit
+from .video import VideoInfo, iter_frames
+
+F64 = npt.NDArray[np.float64]
+RAW_VERSION = "track-raw-3"
+
+
+@dataclass(frozen=True)
+class RawTrack:
+    """Measurements of every frame.
+
+    Attributes:
+        T_cam_part: ``(F, P, 4, 4)`` measured poses (identity where none).
+        measured: ``(F, P)`` where a pose was measured.
+        inliers: ``(F, P)`` PnP inliers.
+        error_px: ``(F, P)`` mean reprojection error (inf where none).
+        table: ``(T, 4, 4)`` table PnP fits (``T_cam_world``) and ``table_inliers (T,)``.
+        hand_frames: ``(D,)`` frame of each hand detection, ``hand_right (D,)`` its side,
+            ``hand_score (D,)``, ``hand_xy (D, 21, 2)``, ``hand_metric (D, 21, 3)``.
+        hands_every: Hand detection ran on every n-th frame.
+        seconds: Wall time of the pass; ``hand_seconds`` of it spent in MediaPipe.
+    """
+
+    T_cam_part: F64
+    measured: npt.NDArray[np.bool_]
+    inliers: F64
+    error_px: F64
+    table: F64
+    table_inliers: F64
+    hand_frames: npt.NDArray[np.int64]
+    hand_right: npt.NDArray[np.bool_]
+    hand_score: F64
+    hand_xy: F64
+    hand_metric: F64
+    hands_every: int
+    seconds: float
+    hand_seconds: float
+
+    @property
+    def frames(self) -> int:
+        return len(self.T_cam_part)
+
+    def detections(self) -> list[list[HandDetection]]:
+        """Hand detections grouped per detection step (frame ``k * hands_every``)."""
+        steps = (self.frames - 1) // self.hands_every + 1
+        out: list[list[HandDetection]] = [[] for _ in range(steps)]
+        for f, r, s, xy, m in zip(
+            self.hand_frames,
+            self.hand_right,
+            self.hand_score,
+            self.hand_xy,
+            self.hand_metric,
+            strict=True,
+        ):
+            out[int(f) // self.hands_every].append(
+                HandDetection("right" if r else "left", float(s), xy, m)
+            )
+        return out
+
+    def save(self, path: Path, key: str) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(
+            tmp, key=np.array(key), **{k: np.asarray(v) for k, v in self.__dict__.items()}
+        )
+        tmp.replace(path)
+
+    @staticmethod
+    def load(path: Path, key: str) -> RawTrack | None:
+        try:
+            with np.load(path) as f:
+                if str(f["key"]) != key:
+                    return None
+                fields = {k: f[k] for k in RawTrack.__dataclass_fields__}
+        except (FileNotFoundError, KeyError, ValueError, OSError):
+            return None
+        fields["hands_every"] = int(fields["hands_every"])
+        fields["seconds"] = float(fields["seconds"])
+        fields["hand_seconds"] = float(fields["hand_seconds"])
+        return RawTrack(**fields)
+
+
+def raw_key(video: Path, assets_digest: str, K: F64, hands_every: int, max_hands: int) -> str:
+    """Cache key: the video bytes, the assets, the intrinsics and the pass's own knobs."""
+    h = hashlib.sha256(RAW_VERSION.encode())
+    with video.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    h.update(assets_digest.encode())
+    h.update(np.round(K, 6).tobytes())
+    h.update(f"{hands_every}:{max_hands}".encode())
+    return h.hexdigest()
+
+
+def raw_pass(
+    info: VideoInfo,
+    scene: SceneModel,
+    K: F64,
+    *,
+    hands_every: int,
+    max_hands: int,
+    settings: TrackerSettings | None = None,
+    progress: ProgressFn | None = None,
+    cancel: threading.Event | None = None,
+) -> RawTrack:
+    """Decode the video once, tracking every part and detecting hands.
+
+    Raises:
+        R2R2RError: on a bad video or when cancelled.
+    """
+    t0 = time.perf_counter()
+    tracker = Tracker(scene, K, settings)
+    detector = HandDetector(max_hands=max_hands)
+    P = len(scene.parts)
+    Ts: list[F64] = []
+    measured: list[list[bool]] = []
+    inl: list[list[float]] = []
+    err: list[list[float]] = []
+    hand_rows: list[tuple[int, HandDetection]] = []
+    hand_s = 0.0
+    total = max(info.frames, 1)
+    f = -1
+    try:
+        for f, bgr in enumerate(iter_frames(info)):
+            if cancel is not None and cancel.is_set():
+                raise R2R2RError("track cancelled; earlier track/ outputs are untouched")
+            gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+            obs = tracker.step(gray)
+            row = np.tile(np.eye(4), (P, 1, 1))
+            for i, o in obs.items():
+                if o.T_cam_part is not None:
+                    row[i] = o.T_cam_part
+            Ts.append(row)
+            measured.append([obs[i].T_cam_part is not None for i in range(P)])
+            inl.append([float(obs[i].inliers) for i in range(P)])
+            err.append([obs[i].error_px for i in range(P)])
+            if f % hands_every == 0:
+                th = time.perf_counter()
+                hand_rows += [(f, d) for d in detector.detect(bgr)]
+                hand_s += time.perf_counter() - th
+            if f % 10 == 0:
+                report(progress, "track", f + 1, total, "tracking parts and hands")
+    finally:
+        detector.close()
+    F = f + 1
+    # Hand detection steps must cover the last frame for interpolation bookkeeping.
+    last_step = ((F - 1) // hands_every) * hands_every
+    hand_rows = [(fr, d) for fr, d in hand_rows if fr <= last_step]
+    table: list[PoseFit] = tracker.table
+    return RawTrack(
+        T_cam_part=np.stack(Ts),
+        measured=np.array(measured, dtype=bool),
+        inliers=np.array(inl),
+        error_px=np.array(err),
+        table=np.stack([t.T_cam_part for t in table]) if table else np.zeros((0, 4, 4)),
+        table_inliers=np.array([t.inliers for t in table], dtype=np.float64),
+        hand_frames=np.array([fr for fr, _ in hand_rows], dtype=np.int64),
+        hand_right=np.array([d.hand == "right" for _, d in hand_rows], dtype=bool),
+        hand_score=np.array([d.score for _, d in hand_rows], dtype=np.float64),
+        hand_xy=np.array([d.xy for _, d in hand_rows]).reshape(-1, 21, 2),
+        hand_metric=np.array([d.metric for _, d in hand_rows]).reshape(-1, 21, 3),
+        hands_every=hands_every,
+        seconds=time.perf_counter() - t0,
+        hand_seconds=hand_s,
+    )

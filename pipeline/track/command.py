@@ -1,0 +1,39 @@
+"""``r2r2r track TASK``: run the track stage from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+from ..progress import tqdm_progress
+from ..task import Workspace
+
+HELP = "track the parts, hands and grasps of the demo video (writes track/)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("task", help="the task folder")
+    parser.add_argument(
+        "--no-cache", action="store_true", help="re-run the video pass even if cached"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from .stage import TrackWarning, run_track
+
+    ws = Workspace.open(args.task)
+    with warnings.catch_warnings(record=True) as caught, tqdm_progress("track") as progress:
+        warnings.simplefilter("always", TrackWarning)
+        result = run_track(ws, progress=progress, use_cache=not args.no_cache)
+    for w in caught:
+        if issubclass(w.category, TrackWarning):
+            print(f"warning: {w.message}")
+    worst = max(result.missing.values()) if result.missing else 0.0
+    speed = "from cache" if result.cached else f"{result.fps:.1f} fps"
+    print(
+        f"tracked {len(result.parts)} part(s) over {result.frames} frames in {result.seconds:.1f} s ({speed}); "
+        f"camera from {result.camera_source}; at most {worst:.1%} frames without a pose; "
+        f"{result.low_confidence} low-confidence segment(s); hands: "
+        + (", ".join(f"{h} ({s})" for h, s in result.hand_source.items()) or "none")
+    )
+    return 0

@@ -1,0 +1,223 @@
+"""Global pose of a part in one frame: SIFT matches to the scan's 3D points, PnP + RANSAC.
+
+Used for the first frame, for re-detection after a loss, and for periodic
+drift-free re-anchoring while tracking. The frame's SIFT features are matched
+(ratio test) against every part's and the table's descriptors at once, so a
+feature goes to the part it resembles most; each part then gets its own
+``cv2.solvePnPRansac`` and a ``cv2.solvePnPRefineLM`` on the inliers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from ._assets import SceneModel
+
+F64 = npt.NDArray[np.float64]
+F32 = npt.NDArray[np.float32]
+
+RATIO = 0.8
+MIN_INLIERS = 12
+RANSAC_PX = 4.0
+
+
+@dataclass(frozen=True)
+class Features:
+    """SIFT features of one frame: ``xy (N, 2)`` pixels and ``descriptors (N, 128)``."""
+
+    xy: F32
+    descriptors: F32
+
+
+@dataclass(frozen=True)
+class PoseFit:
+    """A PnP solution for one part.
+
+    Attributes:
+        T_cam_part: ``(4, 4)`` pose of the part in the camera frame.
+        points: ``(n, 3)`` inlier model points (part frame).
+        xy: ``(n, 2)`` their pixels.
+        error_px: Mean reprojection error of the inliers.
+        candidates: Correspondences RANSAC started from.
+    """
+
+    T_cam_part: F64
+    points: F32
+    xy: F32
+    error_px: float
+    candidates: int
+
+    @property
+    def inliers(self) -> int:
+        return len(self.points)
+
+
+def detect_features(
+    gray: npt.NDArray[np.uint8], sift: cv2.SIFT, mask: npt.NDArray[np.uint8] | None = None
+) -> Features:
+    """SIFT keypoints and descriptors of a grey frame."""
+    kps, desc = sift.detectAndCompute(gray, mask)
+    if desc is None or not kps:
+        return Features(np.zeros((0, 2), np.float32), np.zeros((0, 128), np.float32))
+    xy = np.array([k.pt for k in kps], dtype=np.float32)
+    return Features(xy, np.asarray(desc, dtype=np.float32))
+
+
+def to_matrix(rvec: npt.ArrayLike, tvec: npt.ArrayLike) -> F64:
+    """``(4, 4)`` from an OpenCV Rodrigues vector and translation."""
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))[0]
+    T[:3, 3] = np.asarray(tvec, dtype=np.float64).reshape(3)
+    return T
+
+
+def to_rvec_tvec(T: F64) -> tuple[F64, F64]:
+    """OpenCV ``(rvec, tvec)`` column vectors of a ``(4, 4)`` pose."""
+    return cv2.Rodrigues(T[:3, :3])[0].reshape(3, 1), T[:3, 3].reshape(3, 1).copy()
+
+
+def reprojection_errors(T_cam_part: F64, points: npt.ArrayLike, xy: npt.ArrayLike, K: F64) -> F64:
+    """Pixel distance between ``xy`` and the projection of ``points`` (part frame); inf behind the camera."""
+    p = np.asarray(points, dtype=np.float64) @ T_cam_part[:3, :3].T + T_cam_part[:3, 3]
+    z = p[:, 2]
+    uv = (p @ K.T)[:, :2] / np.where(z > 1e-6, z, 1.0)[:, None]
+    err = np.linalg.norm(uv - np.asarray(xy, dtype=np.float64), axis=1)
+    return np.where(z > 1e-6, err, np.inf)
+
+
+def solve_pose(
+    points: npt.ArrayLike,
+    xy: npt.ArrayLike,
+    K: F64,
+    *,
+    guess: F64 | None = None,
+    threshold_px: float = RANSAC_PX,
+    iterations: int = 300,
+    min_inliers: int = MIN_INLIERS,
+) -> PoseFit | None:
+    """Robust PnP: RANSAC on the correspondences, then Levenberg-Marquardt on the inliers.
+
+    With a ``guess`` (the previous pose) the guess is kept when it already explains most
+    correspondences, which makes frame-to-frame tracking cheap and stable.
+
+    Returns:
+        The fit, or None with fewer than ``min_inliers`` inliers or a pose behind the camera.
+    """
+    P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    X = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(P) < max(min_inliers, 6):
+        return None
+    inl: npt.NDArray[np.intp] | None = None
+    T: F64 | None = None
+    if guess is not None:
+        err = reprojection_errors(guess, P, X, K)
+        good = np.flatnonzero(err < threshold_px * 2.0)
+        if len(good) >= max(min_inliers, 0.6 * len(P)):
+            T, inl = guess, good
+    if T is None:
+        try:
+            ok, rvec, tvec, found = cv2.solvePnPRansac(
+                P, X, K, None,
+                iterationsCount=iterations,
+                reprojectionError=threshold_px,
+                confidence=0.999,
+                flags=cv2.SOLVEPNP_SQPNP,
+            )  # fmt: skip
+        except cv2.error:
+            return None
+        if not ok or found is None or len(found) < min_inliers:
+            return None
+        T, inl = to_matrix(rvec, tvec), found.reshape(-1)
+    assert inl is not None
+    # Refine on the inliers, re-select with the refined pose, refine once more.
+    for _ in range(2):
+        rvec, tvec = to_rvec_tvec(T)
+        rvec, tvec = cv2.solvePnPRefineLM(P[inl], X[inl], K, None, rvec, tvec)
+        T = to_matrix(rvec, tvec)
+        err = reprojection_errors(T, P, X, K)
+        inl = np.flatnonzero(err < threshold_px)
+        if len(inl) < min_inliers:
+            return None
+    if T[2, 3] <= 0:
+        return None
+    err = reprojection_errors(T, P[inl], X[inl], K)
+    return PoseFit(
+        T, P[inl].astype(np.float32), X[inl].astype(np.float32), float(err.mean()), len(P)
+    )
+
+
+class Matcher:
+    """Descriptor matching of frame features against the scan's 3D points.
+
+    One FLANN index over every part's and the table's descriptors; labels ``>= 0`` are part
+    indices, ``-1`` the table/background.
+    """
+
+    def __init__(self, scene: SceneModel) -> None:
+        descs = [p.descriptors for p in scene.parts] + [scene.table_descriptors]
+        self.labels = np.concatenate(
+            [np.full(len(p.descriptors), p.index) for p in scene.parts]
+            + [np.full(len(scene.table_descriptors), -1)]
+        ).astype(np.int64)
+        self.points = np.concatenate([p.points for p in scene.parts] + [scene.table_points]).astype(
+            np.float32
+        )
+        self.descriptors = np.concatenate(descs).astype(np.float32)
+        self._flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 48})
+        self._flann.add([self.descriptors])
+        self._flann.train()
+
+    def match(
+        self, feats: Features, ratio: float = RATIO
+    ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+        """Ratio-test matches: ``(frame_idx, model_idx)`` index arrays."""
+        if len(feats.descriptors) < 2 or len(self.descriptors) < 2:
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        knn = self._flann.knnMatch(feats.descriptors, k=2)
+        qi, ti = [], []
+        for m in knn:
+            if len(m) == 2 and m[0].distance < ratio * m[1].distance:
+                qi.append(m[0].queryIdx)
+                ti.append(m[0].trainIdx)
+        return np.asarray(qi, np.intp), np.asarray(ti, np.intp)
+
+
+def initialise_parts(
+    feats: Features,
+    matcher: Matcher,
+    K: F64,
+    parts: list[int],
+    guesses: dict[int, F64] | None = None,
+) -> dict[int, PoseFit]:
+    """Poses of ``parts`` (indices) found in one frame from its SIFT features.
+
+    Args:
+        feats: The frame's SIFT features.
+        matcher: Matcher over the scene.
+        K: ``(3, 3)`` intrinsics.
+        parts: Part indices to look for; ``-1`` asks for the table (pose ``T_cam_world``).
+        guesses: Optional previous ``T_cam_part`` per part, to prefer a nearby solution.
+
+    Returns:
+        The parts that were found, with their fits.
+    """
+    qi, ti = matcher.match(feats)
+    out: dict[int, PoseFit] = {}
+    for p in parts:
+        sel = matcher.labels[ti] == p
+        if sel.sum() < MIN_INLIERS:
+            continue
+        fit = solve_pose(
+            matcher.points[ti[sel]],
+            feats.xy[qi[sel]],
+            K,
+            guess=None if guesses is None else guesses.get(p),
+            iterations=1000,
+        )
+        if fit is not None:
+            out[p] = fit
+    return out

@@ -1,0 +1,254 @@
+"""Temporal processing of one part's raw track: outliers, lag-free smoothing, gaps, confidence.
+
+The smoother is a local quadratic regression (a weighted Savitzky-Golay filter)
+in the tangent space of SO(3) x R^3 around every frame. It is centred, so a
+motion onset is not delayed, and it fits quadratics exactly, so smooth motion
+is not flattened. Frames whose measurement disagrees with the fit are dropped
+(re-fitted without them), short losses are bridged by the same fit, longer
+ones by slerp/lerp between the nearest good frames. User fixes pin a pose
+(huge weight, kept as measured), user "bad" ranges drop the measurements.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial.transform import Rotation
+
+F64 = npt.NDArray[np.float64]
+B = npt.NDArray[np.bool_]
+
+PIN_WEIGHT = 1e4
+
+
+@dataclass(frozen=True)
+class SmoothSettings:
+    """Knobs of :func:`smooth_track`.
+
+    Attributes:
+        half_window: Frames either side of the centre of the local fit.
+        outlier_deg: Rotation disagreement (degrees) above which a frame is an outlier.
+        outlier_frac: Translation disagreement above which a frame is an outlier, as a fraction
+            of the part size.
+        passes: Outlier-rejection passes.
+    """
+
+    half_window: int = 4
+    outlier_deg: float = 3.0
+    outlier_frac: float = 0.03
+    passes: int = 3
+
+
+@dataclass(frozen=True)
+class SmoothedTrack:
+    """One part's processed track.
+
+    Attributes:
+        T: ``(F, 4, 4)`` smoothed and gap-filled poses.
+        valid: ``(F,)`` frames backed by a kept measurement (or a fix).
+        outlier: ``(F,)`` frames whose measurement was rejected.
+        rot_dev_deg: ``(F,)`` rotation between measurement and smoothed pose (NaN without one).
+        trans_dev: ``(F,)`` translation between them in metres (NaN without one).
+        gap: ``(F,)`` frames to the nearest valid frame (0 on valid frames).
+    """
+
+    T: F64
+    valid: B
+    outlier: B
+    rot_dev_deg: F64
+    trans_dev: F64
+    gap: npt.NDArray[np.int64]
+
+
+def _local_fit(rotvec_rel: F64, trans: F64, d: F64, w: F64) -> tuple[F64, F64] | None:
+    """Weighted quadratic (or lower, with little support) fit evaluated at ``d = 0``."""
+    n = int((w > 0).sum())
+    if n == 0:
+        return None
+    sides = (np.any((d < 0) & (w > 0)), np.any((d > 0) & (w > 0)))
+    degree = 2 if n >= 5 and all(sides) else (1 if n >= 3 and all(sides) else 0)
+    A = np.vander(d, degree + 1, increasing=True) * np.sqrt(w)[:, None]
+    Y = np.concatenate([rotvec_rel, trans], axis=1) * np.sqrt(w)[:, None]
+    coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
+    return coef[0, :3], coef[0, 3:]
+
+
+def _fit_all(R: Rotation, t: F64, w: F64, h: int) -> tuple[F64, F64, B]:
+    """Smoothed rotations ``(F, 4)`` xyzw, translations ``(F, 3)`` and where a fit existed."""
+    F = len(t)
+    q = np.zeros((F, 4))
+    q[:, 3] = 1.0
+    out_t = np.zeros((F, 3))
+    ok = np.zeros(F, bool)
+    good = np.flatnonzero(w > 0)
+    if len(good) == 0:
+        return q, out_t, ok
+    kernel = (1 - (np.abs(np.arange(-h, h + 1)) / (h + 1)) ** 3) ** 3  # tricube
+    for f in range(F):
+        lo, hi = max(0, f - h), min(F, f + h + 1)
+        ww = w[lo:hi] * kernel[lo - f + h : hi - f + h]
+        if not np.any(ww > 0):
+            continue
+        nearest = good[np.argmin(np.abs(good - f))]
+        ref = R[int(nearest)]
+        rv = (ref.inv() * R[lo:hi]).as_rotvec()
+        fit = _local_fit(rv, t[lo:hi], np.arange(lo, hi) - f, ww)
+        if fit is None:
+            continue
+        q[f] = (ref * Rotation.from_rotvec(fit[0])).as_quat()
+        out_t[f] = fit[1]
+        ok[f] = True
+    return q, out_t, ok
+
+
+def _bridge(q: F64, t: F64, have: B) -> tuple[F64, F64]:
+    """Fill frames without a fit: slerp/lerp between the nearest fitted frames, hold at the ends."""
+    idx = np.flatnonzero(have)
+    F = len(t)
+    if len(idx) == 0 or len(idx) == F:
+        return q, t
+    frames = np.arange(F)
+    t = np.stack([np.interp(frames, idx, t[idx, k]) for k in range(3)], axis=1)
+    from scipy.spatial.transform import Slerp
+
+    rots = Rotation.from_quat(q[idx])
+    if len(idx) == 1:
+        q = np.repeat(q[idx], F, axis=0)
+    else:
+        q = Slerp(idx, rots)(np.clip(frames, idx[0], idx[-1])).as_quat()
+    return q, t
+
+
+def smooth_track(
+    T_raw: F64,
+    weight: F64,
+    size: float,
+    *,
+    pins: dict[int, F64] | None = None,
+    bad: B | None = None,
+    settings: SmoothSettings | None = None,
+) -> SmoothedTrack:
+    """Reject outliers, smooth and fill one part's track.
+
+    Args:
+        T_raw: ``(F, 4, 4)`` measured ``T_cam_part`` (any value where ``weight`` is 0).
+        weight: ``(F,)`` measurement weights; 0 = no measurement.
+        size: Part size in metres (scales the translation outlier threshold).
+        pins: User fixes, frame -> ``(4, 4)`` pose, kept exactly.
+        bad: ``(F,)`` frames the user marked wrong (their measurements are dropped).
+        settings: Knobs.
+    """
+    s = settings or SmoothSettings()
+    F = len(T_raw)
+    T_raw = np.array(T_raw, dtype=np.float64, copy=True)
+    w = np.where(np.isfinite(weight), weight, 0.0).astype(np.float64)
+    if bad is not None:
+        w[bad] = 0.0
+    pinned = np.zeros(F, bool)
+    for f, T in (pins or {}).items():
+        if 0 <= f < F:
+            T_raw[f] = T
+            w[f] = PIN_WEIGHT
+            pinned[f] = True
+    measured = w > 0
+    safe = np.where(measured[:, None, None], T_raw, np.eye(4))
+    R = Rotation.from_matrix(safe[:, :3, :3])
+    t = safe[:, :3, 3]
+    keep = measured.copy()
+    q = np.zeros((F, 4))
+    q[:, 3] = 1
+    ts = np.zeros((F, 3))
+    have = np.zeros(F, bool)
+    rot_dev = np.full(F, np.nan)
+    trans_dev = np.full(F, np.nan)
+    for _ in range(max(1, s.passes)):
+        q, ts, have = _fit_all(R, t, np.where(keep, w, 0.0), s.half_window)
+        Rs = Rotation.from_quat(q)
+        rot_dev = np.where(measured, np.degrees((Rs.inv() * R).magnitude()), np.nan)
+        trans_dev = np.where(measured, np.linalg.norm(ts - t, axis=1), np.nan)
+        # Robust thresholds: the fixed floor, or 4x the typical disagreement if it is larger.
+        kr = max(s.outlier_deg, 4.0 * float(np.nanmedian(rot_dev[keep])) if keep.any() else 0.0)
+        kt = max(
+            s.outlier_frac * size, 4.0 * float(np.nanmedian(trans_dev[keep])) if keep.any() else 0.0
+        )
+        new_keep = measured & (((rot_dev <= kr) & (trans_dev <= kt)) | pinned)
+        new_keep &= ~np.isnan(rot_dev) | pinned
+        if np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+    q, ts, have = _fit_all(R, t, np.where(keep, w, 0.0), s.half_window)
+    # Pinned frames are exact; the fit around them already bends towards them.
+    for f in np.flatnonzero(pinned):
+        q[f] = R[int(f)].as_quat()
+        ts[f] = t[f]
+    # Only frames near kept measurements may use the fit; the rest are bridged.
+    idx = np.flatnonzero(keep)
+    if len(idx):
+        dist = np.abs(np.arange(F)[:, None] - idx[None, :]).min(axis=1)
+    else:
+        dist = np.full(F, F, dtype=np.int64)
+    have &= dist <= max(1, s.half_window // 2)
+    q, ts = _bridge(q, ts, have)
+    out = np.tile(np.eye(4), (F, 1, 1))
+    out[:, :3, :3] = Rotation.from_quat(q).as_matrix()
+    out[:, :3, 3] = ts
+    Rs = Rotation.from_quat(q)
+    rot_dev = np.where(measured, np.degrees((Rs.inv() * R).magnitude()), np.nan)
+    trans_dev = np.where(measured, np.linalg.norm(ts - t, axis=1), np.nan)
+    return SmoothedTrack(
+        T=out,
+        valid=keep,
+        outlier=measured & ~keep,
+        rot_dev_deg=rot_dev,
+        trans_dev=trans_dev,
+        gap=dist.astype(np.int64),
+    )
+
+
+def confidence(
+    track: SmoothedTrack,
+    inliers: npt.ArrayLike,
+    error_px: npt.ArrayLike,
+    size: float,
+    pinned: B | None = None,
+) -> npt.NDArray[np.float32]:
+    """Per-frame confidence in [0, 1] from inliers, reprojection error and agreement with the smoothed track.
+
+    Gap-filled frames decay from 0.4 with their distance to the nearest measurement, so
+    every gap is below the default 0.5 threshold; a user fix is 1.
+    """
+    n = np.nan_to_num(np.asarray(inliers, dtype=np.float64), nan=0.0)
+    e = np.nan_to_num(np.asarray(error_px, dtype=np.float64), nan=np.inf, posinf=np.inf)
+    c_inl = 1.0 - np.exp(-n / 25.0)
+    c_err = 1.0 / (1.0 + (e / 1.5) ** 2)
+    dr = np.nan_to_num(track.rot_dev_deg, nan=0.0)
+    dt = np.nan_to_num(track.trans_dev, nan=0.0) / max(0.01 * size, 1e-4)
+    c_agree = np.exp(-0.5 * ((dr / 2.0) ** 2 + dt**2))
+    c = np.where(track.valid, c_inl * c_err * c_agree, 0.4 * np.exp(-track.gap / 10.0))
+    if pinned is not None:
+        c = np.where(pinned, 1.0, c)
+    return np.clip(c, 0.0, 1.0).astype(np.float32)
+
+
+def low_confidence_segments(
+    conf: npt.ArrayLike, threshold: float, *, merge: int = 2
+) -> list[tuple[int, int]]:
+    """Runs ``[start, stop)`` of frames below ``threshold``; runs closer than ``merge`` frames join."""
+    low = np.asarray(conf) < threshold
+    runs: list[list[int]] = []
+    f = 0
+    while f < len(low):
+        if low[f]:
+            g = f
+            while g < len(low) and low[g]:
+                g += 1
+            if runs and f - runs[-1][1] <= merge:
+                runs[-1][1] = g
+            else:
+                runs.append([f, g])
+            f = g
+        else:
+            f += 1
+    return [(a, b) for a, b in runs]

@@ -1,0 +1,504 @@
+"""``r2r2r track``: the demo video to part tracks, hands, grasp events and joints.
+
+Reads ``inputs/demo.mp4``, ``assets/`` (``parts.json``, ``features.npz``,
+``cameras.json``, the part meshes) and ``task.track``; writes ``track/``
+(``docs/formats.md`` "track/"). The raw per-frame pass is cached in
+``cache/track_raw.npz`` so that re-runs after user corrections only redo the
+temporal processing.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import threading
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from ..errors import R2R2RError
+from ..geometry import as_matrix, from_matrix
+from ..progress import ProgressFn, report
+from ..task import Task, Workspace, inputs_digest, read_manifest, require_upstream, write_manifest
+from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
+from ._raw import RawTrack, raw_key, raw_pass
+from .articulation import Joint, constrain, fit_joint
+from .camera import CameraEstimate, estimate_camera
+from .follow import TrackerSettings
+from .hands import (
+    INDEX_TIP,
+    THUMB_TIP,
+    GraspEvent,
+    assign_hands,
+    lift_hands,
+    nearest_part,
+    onset_and_stop,
+    surface_depth,
+)
+from .smooth import SmoothedTrack, confidence, low_confidence_segments, smooth_track
+from .video import probe_video
+
+F64 = npt.NDArray[np.float64]
+STAGE = "track"
+MIN_HAND_FRAMES = 0.05  # a hand seen in fewer frames than this fraction counts as never seen
+STATIC_DEG = 2.0
+STATIC_FRAC = 0.03
+
+
+class TrackWarning(UserWarning):
+    """Something the user should know about the track (a fallback was used)."""
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Summary of one ``track`` run.
+
+    Attributes:
+        frames: Frames in the demo.
+        parts: Part names, in track order.
+        seconds: Wall time of the run.
+        fps: Frames per second of the raw pass (0 when it came from the cache).
+        missing: Per part, the fraction of frames without a measured pose.
+        mean_confidence: Per part, the mean confidence.
+        camera_source: Where ``T_world_cam`` came from (``table``, ``static_parts``, ``first_frame``).
+        hand_source: ``hands`` (MediaPipe) or ``motion`` (fallback) per hand.
+        low_confidence: Number of low-confidence segments.
+        warnings: Sentences for the user.
+        cached: Whether the raw pass came from the cache.
+    """
+
+    frames: int
+    parts: tuple[str, ...]
+    seconds: float
+    fps: float
+    missing: dict[str, float]
+    mean_confidence: dict[str, float]
+    camera_source: str
+    hand_source: dict[str, str]
+    low_confidence: int
+    warnings: tuple[str, ...]
+    cached: bool
+
+
+def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]:
+    import trimesh
+
+    out: list[tuple[F64, npt.NDArray[np.int64]] | None] = []
+    for p in scene.parts:
+        if p.mesh_path is None:
+            out.append(None)
+            continue
+        try:
+            m = trimesh.load(p.mesh_path, force="mesh", process=False)
+            out.append((np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)))  # pyright: ignore
+        except (ValueError, OSError):
+            out.append(None)
+    return out
+
+
+def _weights(raw: RawTrack, p: int) -> F64:
+    n = raw.inliers[:, p]
+    return np.where(raw.measured[:, p], 1.0 - np.exp(-n / 25.0), 0.0)
+
+
+def _is_static(T: F64, size: float) -> bool:
+    rel = np.linalg.inv(T[0])[None] @ T
+    cos = np.clip((np.trace(rel[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)
+    return bool(
+        np.degrees(np.arccos(cos)).max() < STATIC_DEG
+        and np.linalg.norm(T[:, :3, 3] - T[0, :3, 3], axis=1).max() < STATIC_FRAC * max(size, 0.05)
+    )
+
+
+def _smooth_all(
+    raw: RawTrack,
+    parts: tuple[PartModel, ...],
+    pins: dict[int, dict[int, F64]],
+    bad: dict[int, npt.NDArray[np.bool_]],
+) -> list[SmoothedTrack]:
+    return [
+        smooth_track(
+            raw.T_cam_part[:, p.index],
+            _weights(raw, p.index),
+            p.size,
+            pins=pins.get(p.index),
+            bad=bad.get(p.index),
+        )
+        for p in parts
+    ]
+
+
+def _user_edits(
+    task: Task, scene: SceneModel, F: int, T_cam_world: F64
+) -> tuple[dict[int, dict[int, F64]], dict[int, npt.NDArray[np.bool_]]]:
+    by_name = {p.name: p.index for p in scene.parts}
+    pins: dict[int, dict[int, F64]] = {}
+    bad: dict[int, npt.NDArray[np.bool_]] = {}
+    for fix in task.track.fixes:
+        if fix.part not in by_name:
+            raise R2R2RError(
+                f"task.track.fixes names part '{fix.part}', which assets/parts.json lacks; one of {', '.join(by_name)}"
+            )
+        if fix.frame >= F:
+            raise R2R2RError(
+                f"task.track.fixes: frame {fix.frame} of '{fix.part}' is past the demo's last frame {F - 1}"
+            )
+        T_wp = as_matrix(np.r_[fix.T_world_part.wxyz, fix.T_world_part.xyz])
+        pins.setdefault(by_name[fix.part], {})[fix.frame] = T_cam_world @ T_wp
+    for rng in task.track.bad:
+        if rng.part not in by_name:
+            raise R2R2RError(
+                f"task.track.bad names part '{rng.part}', which assets/parts.json lacks; one of {', '.join(by_name)}"
+            )
+        m = bad.setdefault(by_name[rng.part], np.zeros(F, bool))
+        m[rng.frames.start : min(rng.frames.stop, F)] = True
+    return pins, bad
+
+
+def _hand_names(task: Task, raw: RawTrack) -> list[str]:
+    if task.bimanual:
+        return ["left", "right"]
+    if len(raw.hand_right) and raw.hand_right.mean() < 0.5:
+        return ["left"]
+    return ["right"]
+
+
+def _fallback_parts(
+    scene: SceneModel, T_world: F64, T_cam: F64, K: F64, names: list[str]
+) -> dict[str, int]:
+    """Grasped part per hand from motion alone: the part(s) that move most."""
+    spans = []
+    for p in scene.parts:
+        m = onset_and_stop(T_world[:, p.index], p.size)
+        if m is not None:
+            d = np.linalg.norm(
+                T_world[:, p.index, :3, 3] - T_world[0, p.index, :3, 3], axis=1
+            ).max()
+            spans.append((float(d) + 1e-3, p.index))
+    spans.sort(reverse=True)
+    if not spans:
+        return {}
+    if len(names) == 1 or len(spans) == 1:
+        return {n: spans[0][1] for n in names}
+    # Two hands on two moving parts: the camera is taken to face the person, so the
+    # person's left hand is on the image's right.
+    two = [i for _, i in spans[:2]]
+    u = [(K @ T_cam[0, i, :3, 3])[0] / T_cam[0, i, 2, 3] for i in two]
+    right_in_image = two[int(np.argmax(u))]
+    other = two[0] if right_in_image == two[1] else two[1]
+    return {"left": right_in_image, "right": other}
+
+
+def _events_for_hand(
+    hand: str,
+    part: int,
+    source: str,
+    T_world: F64,
+    size: float,
+    near: npt.NDArray[np.bool_] | None,
+) -> GraspEvent:
+    F = len(T_world)
+    motion = onset_and_stop(T_world, size)
+    if motion is not None:
+        g, r = motion
+        return GraspEvent(hand, part, g, r, source)
+    if near is not None and near.any():
+        idx = np.flatnonzero(near)
+        return GraspEvent(hand, part, int(idx[0]), int(idx[-1]), source)
+    return GraspEvent(hand, part, 0, F - 1, source)
+
+
+def run_track(
+    ws: Workspace,
+    *,
+    progress: ProgressFn | None = None,
+    cancel: threading.Event | None = None,
+    tracker: TrackerSettings | None = None,
+    use_cache: bool = True,
+) -> TrackResult:
+    """Track every part, the hands and the grasps of the demo video; write ``track/``.
+
+    Args:
+        ws: The task workspace.
+        progress: Progress callback.
+        cancel: Set it to stop early (raises R2R2RError; earlier outputs stay).
+        tracker: Tracker knobs (tests and benchmarks).
+        use_cache: Reuse ``cache/track_raw.npz`` when the video and assets are unchanged.
+
+    Raises:
+        R2R2RError: for a missing/unreadable/empty video, assets of another scene (no part
+            found), a part never found, or a demo in which nothing moves.
+    """
+    t_start = time.perf_counter()
+    require_upstream(ws, STAGE)
+    task = ws.load()
+    digest = inputs_digest(ws, STAGE, task)
+    info = probe_video(ws.demo_path(task))
+    scene = load_scene(ws.assets_dir)
+    K = demo_intrinsics(scene, info.width, info.height, task.track.focal_px)
+    messages: list[str] = []
+
+    # 1. The raw pass (or its cache).
+    max_hands = 2 if task.bimanual else 1
+    assets_manifest = read_manifest(ws, "reconstruct") or {}
+    key = raw_key(
+        info.path, str(assets_manifest.get("digest", "")), K, task.track.hands_every, max_hands
+    )
+    cache = ws.cache_dir / "track_raw.npz"
+    raw = RawTrack.load(cache, key) if use_cache else None
+    cached = raw is not None
+    if raw is None:
+        report(progress, STAGE, 0, max(info.frames, 1), "tracking parts and hands")
+        raw = raw_pass(
+            info, scene, K, hands_every=task.track.hands_every, max_hands=max_hands,
+            settings=tracker, progress=progress, cancel=cancel,
+        )  # fmt: skip
+        raw.save(cache, key)
+    F = raw.frames
+    names = [p.name for p in scene.parts]
+    found = raw.measured.any(axis=0)
+    if not found.any():
+        raise R2R2RError(
+            "none of the reconstructed parts was found in the demo video; is it a video of the scanned scene? "
+            "(check inputs/demo.mp4, or re-run reconstruct on the right scan)"
+        )
+    if not found.all():
+        lost = ", ".join(n for n, ok in zip(names, found, strict=True) if not ok)
+        raise R2R2RError(
+            f"part(s) {lost} never found in the demo video; film them in view, or remove them in the reconstruct part edits"
+        )
+    report(progress, STAGE, F, F, "smoothing")
+
+    # 2. Temporal processing in the camera frame, the camera in the world, user edits.
+    smoothed = _smooth_all(raw, scene.parts, {}, {})
+    T_cam = np.stack([s.T for s in smoothed], axis=1)
+    static = {
+        p.name: (T_cam[0, p.index], p.T_world_part_scan)
+        for p in scene.parts
+        if _is_static(T_cam[:, p.index], p.size)
+    }
+    first = {p.name: (T_cam[0, p.index], p.T_world_part_scan) for p in scene.parts}
+    cam: CameraEstimate = estimate_camera(raw.table, raw.table_inliers, static, first)
+    if cam.warning:
+        messages.append(cam.warning)
+    T_cam_world = np.linalg.inv(cam.T_world_cam)
+    pins, bad = _user_edits(task, scene, F, T_cam_world)
+    if pins or bad:
+        smoothed = _smooth_all(raw, scene.parts, pins, bad)
+        T_cam = np.stack([s.T for s in smoothed], axis=1)
+
+    # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
+    joints: list[tuple[PartModel, PartModel, Joint]] = []
+    for child in scene.parts:
+        if child.parent is None:
+            continue
+        parent = scene.parts[child.parent]
+        T_pc_scan = np.linalg.inv(parent.T_world_part_scan) @ child.T_world_part_scan
+        w = np.minimum(_weights(raw, child.index), _weights(raw, parent.index))
+        joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w)
+        joints.append((parent, child, joint))
+        if joint.type != "fixed" and joint.residual < 0.05 * child.size and child.index not in pins:
+            T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
+
+    # 4. Confidence against the final track, and the low-confidence segments.
+    conf = np.zeros((F, len(scene.parts)), np.float32)
+    valid = np.zeros((F, len(scene.parts)), bool)
+    low: list[dict[str, object]] = []
+    for p, s in zip(scene.parts, smoothed, strict=True):
+        final = SmoothedTrack(
+            T=T_cam[:, p.index], valid=s.valid, outlier=s.outlier,
+            rot_dev_deg=_rot_dev(raw.T_cam_part[:, p.index], T_cam[:, p.index], raw.measured[:, p.index]),
+            trans_dev=_trans_dev(raw.T_cam_part[:, p.index], T_cam[:, p.index], raw.measured[:, p.index]),
+            gap=s.gap,
+        )  # fmt: skip
+        pinned = np.zeros(F, bool)
+        for f in pins.get(p.index, {}):
+            pinned[f] = True
+        if bad.get(p.index) is not None:
+            final = SmoothedTrack(
+                final.T,
+                final.valid & ~bad[p.index],
+                final.outlier,
+                final.rot_dev_deg,
+                final.trans_dev,
+                final.gap,
+            )
+        conf[:, p.index] = confidence(
+            final, raw.inliers[:, p.index], raw.error_px[:, p.index], p.size, pinned
+        )
+        valid[:, p.index] = final.valid | pinned
+        for a, b in low_confidence_segments(conf[:, p.index], task.track.min_confidence):
+            low.append({"part": p.name, "start": a, "stop": b})
+    T_world = cam.T_world_cam[None, None] @ T_cam
+
+    if all(onset_and_stop(T_world[:, p.index], p.size) is None for p in scene.parts):
+        raise R2R2RError(
+            "no part moves in the demo video; record a demonstration in which the object is moved"
+        )
+
+    # 5. Hands: keypoints, 3D, grasped part and grasp/release frames.
+    hand_names = _hand_names(task, raw)
+    kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
+    tips_px = (
+        np.nanmean(kp2d[:, :, [THUMB_TIP, INDEX_TIP]], axis=2)
+        if kp2d.size
+        else np.zeros((F, len(hand_names), 2))
+    )
+    with np.errstate(all="ignore"):
+        z = surface_depth(tips_px.reshape(-1, 2), T_cam, _meshes(scene), K).reshape(
+            F, len(hand_names)
+        )
+    kp3d_cam = lift_hands(kp2d, metric, K, z)
+    kp3d = np.einsum("ij,fhkj->fhki", cam.T_world_cam[:3, :3], kp3d_cam) + cam.T_world_cam[:3, 3]
+    centroids = T_world[:, :, :3, 3]
+    fallback = _fallback_parts(scene, T_world, T_cam, K, hand_names)
+    events: list[GraspEvent] = []
+    hand_source: dict[str, str] = {}
+    for h, hand in enumerate(hand_names):
+        tips = kp3d[:, h, [THUMB_TIP, INDEX_TIP]]
+        seen = np.all(np.isfinite(tips), axis=(1, 2))
+        choice = nearest_part(tips, centroids) if seen.mean() >= MIN_HAND_FRAMES else None
+        if choice is not None:
+            part = choice[0]
+            d = np.linalg.norm(tips - centroids[:, None, part], axis=-1).mean(axis=1)
+            near = seen & (d < 0.5 * scene.parts[part].size + 0.03)
+            events.append(
+                _events_for_hand(
+                    hand, part, "hands", T_world[:, part], scene.parts[part].size, near
+                )
+            )
+            hand_source[hand] = "hands"
+        elif hand in fallback:
+            part = fallback[hand]
+            messages.append(
+                f"the {hand} hand was not detected in the video; taking the moving part "
+                f"'{scene.parts[part].name}' as grasped and its motion onset/stop as grasp/release"
+            )
+            events.append(
+                _events_for_hand(
+                    hand, part, "motion", T_world[:, part], scene.parts[part].size, None
+                )
+            )
+            hand_source[hand] = "motion"
+    for m in messages:
+        warnings.warn(m, TrackWarning, stacklevel=2)
+
+    # 6. Write track/ into a temp folder next to it, swap it in, manifest last.
+    missing = {p.name: float(1.0 - valid[:, p.index].mean()) for p in scene.parts}
+    mean_conf = {p.name: float(conf[:, p.index].mean()) for p in scene.parts}
+    fps = F / raw.seconds if not cached and raw.seconds > 0 else 0.0
+    report_doc = {
+        "frames": F,
+        "seconds": time.perf_counter() - t_start,
+        "raw_pass_seconds": raw.seconds,
+        "hand_seconds": raw.hand_seconds,
+        "fps": fps,
+        "cached_raw_pass": cached,
+        "frames_without_pose": {p.name: int((~valid[:, p.index]).sum()) for p in scene.parts},
+        "mean_confidence": mean_conf,
+        "camera_source": cam.source,
+        "hand_source": hand_source,
+        "K": K.tolist(),
+        "warnings": messages,
+    }
+    events_doc = {
+        "hands": [
+            {
+                "hand": e.hand,
+                "part": names[e.part],
+                "grasp_frame": e.grasp_frame,
+                "release_frame": e.release_frame,
+                "source": e.source,
+            }
+            for e in events
+        ],
+        "low_confidence": low,
+        "joints": [
+            _joint_doc(parent, child, j, T_world[0, parent.index]) for parent, child, j in joints
+        ],
+    }
+    _write_outputs(
+        ws,
+        {
+            "part_ids": np.array([p.id for p in scene.parts], dtype=np.int64),
+            "fps": np.float64(info.fps),
+            "K": K,
+            "T_world_cam": from_matrix(cam.T_world_cam),
+            "T_world_part": from_matrix(T_world),
+            "T_cam_part": from_matrix(T_cam),
+            "confidence": conf,
+            "valid": valid,
+        },
+        {
+            "hand_names": np.array(hand_names),
+            "keypoints_2d": kp2d.astype(np.float32),
+            "keypoints_3d": kp3d.astype(np.float32),
+            "score": score.astype(np.float32),
+        },
+        events_doc,
+        report_doc,
+    )
+    write_manifest(ws, STAGE, digest, frames=F, parts=names, camera_source=cam.source)
+    report(progress, STAGE, F, F, "done")
+    return TrackResult(
+        frames=F,
+        parts=tuple(names),
+        seconds=time.perf_counter() - t_start,
+        fps=fps,
+        missing=missing,
+        mean_confidence=mean_conf,
+        camera_source=cam.source,
+        hand_source=hand_source,
+        low_confidence=len(low),
+        warnings=tuple(messages),
+        cached=cached,
+    )
+
+
+def _rot_dev(T_raw: F64, T: F64, measured: npt.NDArray[np.bool_]) -> F64:
+    rel = np.swapaxes(T[:, :3, :3], 1, 2) @ T_raw[:, :3, :3]
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)
+    return np.where(measured, np.degrees(np.arccos(cos)), np.nan)
+
+
+def _trans_dev(T_raw: F64, T: F64, measured: npt.NDArray[np.bool_]) -> F64:
+    return np.where(measured, np.linalg.norm(T_raw[:, :3, 3] - T[:, :3, 3], axis=1), np.nan)
+
+
+def _joint_doc(
+    parent: PartModel, child: PartModel, j: Joint, T_world_parent: F64
+) -> dict[str, object]:
+    lo, hi = j.range
+    return {
+        "parent": parent.name,
+        "child": child.name,
+        "type": j.type,
+        "axis_world": (T_world_parent[:3, :3] @ j.axis).tolist(),
+        "origin_world": (T_world_parent[:3, :3] @ j.origin + T_world_parent[:3, 3]).tolist(),
+        "range": [lo, hi],
+        "residual_m": j.residual,
+    }
+
+
+def _write_outputs(ws: Workspace, track: dict, hands: dict, events: dict, report_doc: dict) -> None:
+    final = ws.track_dir
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".track-", dir=final.parent))
+    try:
+        np.savez_compressed(tmp / "track.npz", **track)
+        np.savez_compressed(tmp / "hands.npz", **hands)
+        (tmp / "events.json").write_text(json.dumps(events, indent=2, allow_nan=False) + "\n")
+        (tmp / "report.json").write_text(json.dumps(report_doc, indent=2, allow_nan=False) + "\n")
+        old = final.with_name(f".track-old-{time.time_ns()}")
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
