@@ -1,0 +1,1 @@
+"""One panel per stage of the pipeline, plus the task picker."""
