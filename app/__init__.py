@@ -15,7 +15,14 @@ if TYPE_CHECKING:
     from .jobs import Job, JobStatus, pipeline_function, stage_function
     from .server import App, AppConfig, is_loopback
     from .state import ArtifactChange, TaskChange, TaskState
-    from .uploads import ScanUpload, UploadLimits, check_scan, check_video, create_task_from_uploads, sniff
+    from .uploads import (
+        ScanUpload,
+        UploadLimits,
+        check_scan,
+        check_video,
+        create_task_from_uploads,
+        sniff,
+    )
 
 _WHERE = {
     "App": "server",
