@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .kinematics import RobotKinematics
+
 ActionSpace = Literal["joint", "eef_absolute", "eef_delta"]
 ACTION_SPACES: tuple[ActionSpace, ...] = ("joint", "eef_absolute", "eef_delta")
 
@@ -31,9 +33,14 @@ class DatasetSpec:
             ``"eef_absolute"`` or ``"eef_delta"`` (xyz + 6D rotation + gripper per
             end-effector; the delta is to the next step, in the world frame).
         robot: Robot name, as in ``task.json`` ``plan.robot.name``.
-        joint_limits: ``(lo, hi)`` per joint (rad or m), stored in the dataset so
-            ``r2r2r validate`` does not need the robot model; None looks them up
-            with ``pipeline.plan.get_robot`` when the writer opens.
+        joint_limits: ``(lo, hi)`` per joint (rad or m; None for an unlimited joint),
+            stored in the dataset so ``r2r2r validate`` does not need the robot model;
+            None reads them from ``kinematics``' MJCF when the writer opens.
+        kinematics: The robot model for forward kinematics (validate, physics check);
+            None skips those checks.
+        gripper_joints: Joints the gripper command drives (left out of the joint action);
+            empty guesses them by name (``finger``, ``gripper``, ...).
+        part_ids: Part ids in ``T_world_part`` order; empty takes the first episode's.
         use_videos: Store images as video (LeRobot's default) rather than PNG frames.
     """
 
@@ -45,7 +52,10 @@ class DatasetSpec:
     n_eef: int
     action: ActionSpace = "joint"
     robot: str = "panda"
-    joint_limits: tuple[tuple[float, float], ...] | None = None
+    joint_limits: tuple[tuple[float, float] | None, ...] | None = None
+    kinematics: RobotKinematics | None = None
+    gripper_joints: tuple[str, ...] = ()
+    part_ids: tuple[str, ...] = ()
     use_videos: bool = True
 
     def __post_init__(self) -> None:
@@ -57,6 +67,16 @@ class DatasetSpec:
             raise ValueError("a dataset needs at least one camera and one joint")
         if self.joint_limits is not None and len(self.joint_limits) != len(self.joint_names):
             raise ValueError("joint_limits needs one (lo, hi) pair per joint")
+        if any("/" in c or not c for c in self.cameras):
+            raise ValueError("camera names must be non-empty and must not contain '/'")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError("camera names must be unique")
+        if self.kinematics is not None and len(self.kinematics.eef_frames) != self.n_eef:
+            raise ValueError("kinematics needs one end-effector frame per end-effector")
+        if round(self.fps) != self.fps:
+            raise ValueError(
+                f"a LeRobot dataset needs a whole number of frames per second, not {self.fps}"
+            )
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,7 +89,8 @@ class RenderedEpisode:
         images: Camera name -> ``(T, H, W, 3) uint8`` RGB frames.
         joint_names: Joint names in ``qpos`` column order.
         qpos: ``(T, J) float32`` joint positions (rad or m), gripper joints included.
-        gripper: ``(T,) float32`` gripper command in [0 = open, 1 = closed].
+        gripper: ``(T,) float32`` gripper command in [0 = open, 1 = closed] (``(T, E)``
+            for one command per end-effector).
         T_world_eef: ``(T, E, 7) float32`` end-effector poses, wxyz_xyz, world frame.
         T_world_part: ``(T, P, 7) float32`` part poses, wxyz_xyz, world frame.
         part_ids: Part ids in ``T_world_part`` order.
@@ -108,6 +129,10 @@ class RenderedEpisode:
         t = self.length
         if t < 2:
             raise ValueError(f"episode {self.index} has {t} frames; at least 2 are needed")
+        if spec.part_ids and tuple(self.part_ids) != tuple(spec.part_ids):
+            raise ValueError(
+                f"episode {self.index} parts {self.part_ids} != dataset parts {spec.part_ids}"
+            )
         if tuple(self.joint_names) != tuple(spec.joint_names):
             raise ValueError(
                 f"episode {self.index} joints {self.joint_names} != dataset joints {spec.joint_names}"
@@ -116,7 +141,7 @@ class RenderedEpisode:
             raise ValueError(f"episode {self.index} fps {self.fps} != dataset fps {spec.fps}")
         shapes = {
             "qpos": (self.qpos.shape, (t, len(spec.joint_names))),
-            "gripper": (self.gripper.shape, (t,)),
+            "gripper": (self.gripper.shape, (t,) if self.gripper.ndim == 1 else (t, spec.n_eef)),
             "T_world_eef": (self.T_world_eef.shape, (t, spec.n_eef, 7)),
             "T_world_part": (self.T_world_part.shape, (t, len(self.part_ids), 7)),
         }
@@ -134,3 +159,6 @@ class RenderedEpisode:
         for cam in spec.cameras:
             if self.images[cam].dtype != np.uint8:
                 raise ValueError(f"episode {self.index} images[{cam}] must be uint8")
+        for name in ("qpos", "gripper", "T_world_eef", "T_world_part"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"episode {self.index} {name} holds NaN or infinity")
