@@ -1,8 +1,8 @@
 """A hand-like occluder: skin-coloured palm, five three-segment capsule fingers and a forearm.
 
-Hand frame (right hand): origin at the palm centre, +x towards the fingertips,
-+y towards the thumb, +z out of the palm (the side that touches the object).
-The left hand mirrors y, so it is the same frame with the thumb on -y.
+Hand frame: origin at the palm centre, +x towards the fingertips, +z out of
+the palm (the side that touches the object), y = z x x. A right hand has its
+thumb on -y, a left hand on +y (mirror images, as real hands are).
 Flexion curls every finger towards +z. The geometry is recomputed per frame
 and written into the MuJoCo model's geom poses of the hand's mocap body.
 """
@@ -62,10 +62,10 @@ def _chain(base: np.ndarray, d0: np.ndarray, axis: np.ndarray, lengths, flex) ->
 
 
 def hand_capsules(closure: float, curl: float = 1.0, left: bool = False) -> tuple[list[Capsule], dict[str, np.ndarray]]:
-    """The finger capsules (hand frame) and fingertip points ``{"thumb", "index"}`` for a closure.
+    """The finger capsules (hand frame) and fingertip points ``{"thumb", ...}`` for a closure.
 
-    ``curl`` scales the closed flexion (per task: small for a pinch, 1 for a
-    power grasp). Mirrored in y for the left hand.
+    ``curl`` scales the closed flexion (per task: small for a flat-hand hold,
+    1 for a power grasp). Built as a left hand and mirrored in y for the right.
     """
     c = float(np.clip(closure, 0.0, 1.0))
     caps: list[Capsule] = []
@@ -97,7 +97,7 @@ def hand_capsules(closure: float, curl: float = 1.0, left: bool = False) -> tupl
     # Wrist and forearm (a sleeve) going back along -x.
     caps.append(Capsule(np.array([-0.045, 0.0, -0.004]), np.array([-0.075, 0.0, -0.008]), 0.024))
     caps.append(Capsule(np.array([-0.09, 0.0, -0.01]), np.array([-0.33, 0.0, -0.05]), 0.034))
-    if left:
+    if not left:
         flip = np.array([1.0, -1.0, 1.0])
         caps = [Capsule(k.from_xyz * flip, k.to_xyz * flip, k.radius) for k in caps]
         tips = {k: v * flip for k, v in tips.items()}

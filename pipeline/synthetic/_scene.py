@@ -141,7 +141,12 @@ class SceneRenderer:
         self.width, self.height = width, height
         self.model = mujoco.MjModel.from_xml_string(scene_xml(parts, hands, width, height), scene_assets(parts, env))
         self.data = mujoco.MjData(self.model)
+        # Two GL contexts: anti-aliased colour, and single-sample ids (a multisample
+        # resolve would blend neighbouring ids into wrong ones at edges).
         self._renderer = mujoco.Renderer(self.model, height, width)
+        self.model.vis.quality.offsamples = 0
+        self._seg_renderer = mujoco.Renderer(self.model, height, width)
+        self._seg_renderer.enable_segmentation_rendering()
         self._cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
         m = self.model
         self._part_mocap = [
@@ -168,6 +173,7 @@ class SceneRenderer:
 
     def close(self) -> None:
         self._renderer.close()
+        self._seg_renderer.close()
 
     def set_state(self, T_world_part: npt.NDArray[np.float64], hands: Sequence[HandPose | None] = ()) -> None:
         """Place every part (``(P, 7)`` poses) and hand (None or invisible: hidden under the floor)."""
@@ -205,16 +211,13 @@ class SceneRenderer:
 
     def rgb(self) -> Image:
         """``(H, W, 3) uint8`` image from the current camera."""
-        self._renderer.disable_segmentation_rendering()
         self._renderer.update_scene(self.data, camera=self._cam)
         return self._renderer.render().copy()
 
     def labels(self) -> npt.NDArray[np.uint8]:
         """``(H, W) uint8`` per-pixel part index + 1, 255 for a hand, 0 for anything else."""
-        self._renderer.enable_segmentation_rendering()
-        self._renderer.update_scene(self.data, camera=self._cam)
-        seg = self._renderer.render()
-        self._renderer.disable_segmentation_rendering()
+        self._seg_renderer.update_scene(self.data, camera=self._cam)
+        seg = self._seg_renderer.render()
         ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
         return self._labels[ids]
 

@@ -1,7 +1,7 @@
 """The five example tasks: their parts, joints, grasps and the demonstrated motion.
 
 Every part frame has its origin at the bottom centre of the part (or on the
-joint, for a child part) and the world's axes at scan time. Time ``t`` runs
+joint, for a child part); its pose at scan time is ``T_world_part_scan``. Time ``t`` runs
 over [0, 1] through the demo; the hand approaches, closes, carries the part
 (or drives the joint), opens and withdraws on a fixed minimum-jerk timeline.
 """
@@ -53,7 +53,6 @@ class Grasp:
     fingers: tuple[float, float, float]
     normal: tuple[float, float, float]
     curl: float = 1.0
-    away: tuple[float, float, float] = (0.35, 0.35, 0.3)
 
     def T_part_hand(self) -> FloatArray:
         return pose(quat_from_axes(self.fingers, self.normal), self.centre)
@@ -78,6 +77,8 @@ class TaskScene:
     moved: Callable[[float], FloatArray]
     moved_part: str
     target: tuple[float, float, float]
+    demo_distance: float = 0.65
+    scan_distance: float = 0.55
     joints: list[Joint] = field(default_factory=list)
     joint_values: tuple[float, float] | None = None
 
@@ -114,8 +115,9 @@ class TaskScene:
             G1 = compose(end, T_ph)
             back = pose(G0[:4], G0[4:] - 0.07 * _z_axis(G0) + np.array([0, 0, 0.04]))
             back1 = pose(G1[:4], G1[4:] - 0.07 * _z_axis(G1) + np.array([0, 0, 0.05]))
-            A0 = pose(G0[:4], G0[4:] + np.asarray(g.away))
-            A1 = pose(G1[:4], G1[4:] + np.asarray(g.away) * np.array([1.1, 1.0, 1.1]))
+            # Out of reach: back along the forearm, towards the person.
+            A0 = pose(G0[:4], G0[4:] - 0.42 * _x_axis(G0) + np.array([0, 0, 0.12]))
+            A1 = pose(G1[:4], G1[4:] - 0.45 * _x_axis(G1) + np.array([0, 0, 0.15]))
             closure = 0.0
             if t < T_REACH[0]:
                 T = blend(A0, back, phase(t, *T_APPROACH), lift=0.03)
@@ -133,6 +135,10 @@ class TaskScene:
                 T = blend(back1, A1, phase(t, *T_LEAVE), lift=0.02)
             out.append(HandPose(T, closure))
         return out
+
+
+def _x_axis(T: FloatArray) -> FloatArray:
+    return Rotation.from_quat(T[:4], scalar_first=True).apply([1.0, 0.0, 0.0])
 
 
 def _z_axis(T: FloatArray) -> FloatArray:
@@ -168,7 +174,8 @@ def pick_toy(rng: np.random.Generator, tex: int) -> TaskScene:
     parts = [textured_part("toy", toy, _tex(rng, tex, (0.9, 0.45, 0.1), (0.95, 0.8, 0.2), (0.3, 0.55, 0.85)))]
     T0 = pose(rot_z(10), (0.06, -0.04, 0.0))
     T1 = pose(rot_z(70), (-0.13, 0.07, 0.0))
-    grasp = Grasp("right", "toy", (0.052, 0.0, 0.055), (0.0, -1.0, -0.25), (-1.0, 0.0, 0.0), curl=0.9)
+    # A claw grasp from above, the person at the table's right (+x).
+    grasp = Grasp("right", "toy", (0.01, 0.0, 0.152), (-1.0, 0.0, 0.0), (0.0, 0.0, -1.0), curl=1.0)
     return TaskScene(
         name="pick_toy",
         instruction="pick up the toy and put it on the left side of the table",
@@ -179,6 +186,8 @@ def pick_toy(rng: np.random.Generator, tex: int) -> TaskScene:
         moved=_rigid_carry(T0, T1, 0.14, (1, 1, 0), 12.0),
         moved_part="toy",
         target=(-0.03, 0.01, 0.06),
+        demo_distance=0.55,
+        scan_distance=0.36,
     )
 
 
@@ -207,7 +216,8 @@ def mug_coffee_maker(rng: np.random.Generator, tex: int) -> TaskScene:
     maker_at = pose(xyz=(-0.10, 0.06, 0.0))
     T0 = pose(rot_z(-20), (0.14, -0.07, 0.0))
     T1 = pose(rot_z(25), (-0.06, 0.06, 0.031))
-    grasp = Grasp("right", "mug", (0.054, 0.0, 0.052), (0.0, -1.0, -0.25), (-1.0, 0.0, 0.0), curl=1.0)
+    # A claw grasp over the rim by a person across the table, fingers towards the camera.
+    grasp = Grasp("right", "mug", (0.0, 0.015, 0.115), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0), curl=1.0)
     return TaskScene(
         name="mug_coffee_maker",
         instruction="put the mug on the coffee maker",
@@ -218,6 +228,8 @@ def mug_coffee_maker(rng: np.random.Generator, tex: int) -> TaskScene:
         moved=_rigid_carry(T0, T1, 0.11, (0, 1, 0), 10.0),
         moved_part="mug",
         target=(0.0, 0.0, 0.10),
+        demo_distance=0.65,
+        scan_distance=0.55,
     )
 
 
@@ -252,17 +264,29 @@ def open_drawer(rng: np.random.Generator, tex: int) -> TaskScene:
         textured_part("cabinet", cabinet, _tex(rng, tex, (0.35, 0.55, 0.35), (0.85, 0.85, 0.75), (0.55, 0.35, 0.25))),
         textured_part("drawer", drawer, _tex(rng, tex, (0.9, 0.75, 0.3), (0.3, 0.3, 0.5), (0.85, 0.4, 0.35))),
     ]
-    cab_at = pose(xyz=(-0.08, 0.05, 0.0))
-    drawer_at = pose(xyz=(-0.08 + D / 2, 0.05, t + 0.005))
-    axis = np.array([1.0, 0.0, 0.0])
+    # The cabinet is turned so its front (+x in the part frame) faces the camera's right-front.
+    yaw = -35.0
+    R = Rotation.from_rotvec([0.0, 0.0, np.radians(yaw)])
+    centre = np.array([-0.06, 0.07, 0.0])
+    cab_at = pose(rot_z(yaw), centre)
+    drawer_at = pose(rot_z(yaw), centre + R.apply([D / 2, 0.0, t + 0.005]))
+    axis = R.apply([1.0, 0.0, 0.0])
     q0, q1 = 0.0, 0.16
 
     def moved(s: float) -> FloatArray:
         q = q0 + (q1 - q0) * s
         return pose(drawer_at[:4], drawer_at[4:] + q * axis)
 
-    joint = Joint("cabinet", "drawer", "prismatic", (1.0, 0.0, 0.0), tuple(float(v) for v in drawer_at[4:]), (0.0, 0.22))
-    grasp = Grasp("right", "drawer", (0.062, 0.0, 0.135), (-0.3, 0.0, -0.95), (-0.95, 0.0, 0.3), curl=0.8, away=(0.3, -0.15, 0.35))
+    joint = Joint(
+        "cabinet",
+        "drawer",
+        "prismatic",
+        tuple(float(v) for v in axis),
+        tuple(float(v) for v in drawer_at[4:]),
+        (0.0, 0.22),
+    )
+    # Overhand: palm down over the bar, fingers curling down behind it, forearm level.
+    grasp = Grasp("right", "drawer", (0.082, 0.0, 0.145), (-1.0, 0.0, 0.12), (-0.25, 0.0, -0.97), curl=0.9)
     return TaskScene(
         name="open_drawer",
         instruction="open the drawer",
@@ -273,6 +297,8 @@ def open_drawer(rng: np.random.Generator, tex: int) -> TaskScene:
         moved=moved,
         moved_part="drawer",
         target=(0.0, 0.05, 0.12),
+        demo_distance=0.75,
+        scan_distance=0.72,
         joints=[joint],
         joint_values=(q0, q1),
     )
@@ -310,7 +336,7 @@ def turn_faucet(rng: np.random.Generator, tex: int) -> TaskScene:
         return pose(rot_z(np.degrees(q)), hinge)
 
     joint = Joint("faucet", "handle", "revolute", (0.0, 0.0, 1.0), tuple(float(v) for v in hinge), (-1.4, 1.4))
-    grasp = Grasp("right", "handle", (-0.10, 0.0, 0.058), (0.0, -1.0, -0.2), (0.0, 0.2, -1.0), curl=0.7, away=(-0.3, 0.3, 0.3))
+    grasp = Grasp("right", "handle", (-0.10, 0.0, 0.058), (0.0, -1.0, -0.2), (0.0, 0.2, -1.0), curl=0.7)
     return TaskScene(
         name="turn_faucet",
         instruction="turn the faucet handle",
@@ -321,6 +347,8 @@ def turn_faucet(rng: np.random.Generator, tex: int) -> TaskScene:
         moved=moved,
         moved_part="handle",
         target=(0.0, 0.03, 0.14),
+        demo_distance=0.6,
+        scan_distance=0.45,
         joints=[joint],
         joint_values=(q0, q1),
     )
@@ -331,8 +359,10 @@ def lift_box_bimanual(rng: np.random.Generator, tex: int) -> TaskScene:
     parts = [textured_part("box", bx, _tex(rng, tex, (0.7, 0.5, 0.3), (0.2, 0.45, 0.4), (0.9, 0.85, 0.7)))]
     T0 = pose(rot_z(5), (0.0, 0.02, 0.0))
     T1 = pose(rot_z(-12), (-0.04, 0.07, 0.0))
-    right = Grasp("right", "box", (0.143, 0.0, 0.09), (0.0, -0.5, -0.85), (-1.0, 0.0, 0.0), curl=0.5, away=(0.35, -0.1, 0.3))
-    left = Grasp("left", "box", (-0.143, 0.0, 0.09), (0.0, -0.5, -0.85), (1.0, 0.0, 0.0), curl=0.5, away=(-0.35, -0.1, 0.3))
+    # The person faces the camera from across the table: their right hand is on world -x.
+    # Palms press down and in on the top side edges, fingers wrapping down the sides.
+    right = Grasp("right", "box", (-0.142, 0.0, 0.158), (0.0, -0.8, -0.6), (0.7, 0.0, -0.7), curl=0.6)
+    left = Grasp("left", "box", (0.142, 0.0, 0.158), (0.0, -0.8, -0.6), (-0.7, 0.0, -0.7), curl=0.6)
     return TaskScene(
         name="lift_box_bimanual",
         instruction="lift the box with both hands and set it down further back",
@@ -343,6 +373,8 @@ def lift_box_bimanual(rng: np.random.Generator, tex: int) -> TaskScene:
         moved=_rigid_carry(T0, T1, 0.16, (1, 0, 0), 6.0),
         moved_part="box",
         target=(0.0, 0.04, 0.08),
+        demo_distance=0.8,
+        scan_distance=0.62,
     )
 
 

@@ -42,7 +42,8 @@ def _blotches(rng: np.random.Generator, img: np.ndarray, palette: list[Colour], 
     """Soft-edged ellipses of palette colours, each blended in its own small window."""
     size = img.shape[0]
     for _ in range(count):
-        axes = (int(rng.integers(size // 90, size // 22)) + 1, int(rng.integers(size // 90, size // 22)) + 1)
+        major = float(rng.uniform(size / 70, size / 18))
+        axes = (int(major) + 1, int(major * rng.uniform(0.2, 1.0)) + 1)
         sigma = float(rng.uniform(0.5, 2.5))
         r = max(axes) + int(3 * sigma) + 2
         cx, cy = int(rng.integers(r, size - r)), int(rng.integers(r, size - r))
@@ -64,7 +65,7 @@ def object_texture(rng: np.random.Generator, palette: list[Colour], size: int = 
     band = (stripes > 0.55).astype(np.float32)[..., None]
     stripe_colour = np.asarray(palette[int(rng.integers(len(palette)))], np.float32) * 0.6
     img = base * (1 - 0.55 * band) + stripe_colour * 0.55 * band
-    _blotches(rng, img, palette + [(0.95, 0.95, 0.9), (0.1, 0.1, 0.12)], count=max(40, size // 3))
+    _blotches(rng, img, palette + [(0.95, 0.95, 0.9), (0.1, 0.1, 0.12)], count=max(30, size // 5))
     speckle = (value_noise(rng, size, octaves=8, persistence=0.8) - 0.5)[..., None] * 0.25
     img = np.clip(img + speckle, 0, 1)
     return (img * 255).astype(np.uint8)

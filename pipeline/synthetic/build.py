@@ -162,7 +162,7 @@ def scan_cameras(scene: TaskScene, rng: np.random.Generator, n: int) -> list[np.
     for i in range(n):
         az = 2 * np.pi * (i / n) * 1.08 + rng.normal(0, 0.04) - np.pi / 2
         elev = np.radians(32 + 16 * np.sin(3 * az + 0.5) + rng.normal(0, 3))
-        dist = 0.58 + 0.08 * np.cos(2 * az) + rng.normal(0, 0.03)
+        dist = scene.scan_distance * (1 + 0.14 * np.cos(2 * az) + rng.normal(0, 0.05))
         eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)])
         aim = target + rng.normal(0, 0.025, 3) * np.array([1, 1, 0.6])
         cams.append(look_at(eye, aim, roll_deg=float(rng.normal(0, 4))))
@@ -170,10 +170,10 @@ def scan_cameras(scene: TaskScene, rng: np.random.Generator, n: int) -> list[np.
 
 
 def demo_camera(scene: TaskScene, rng: np.random.Generator) -> np.ndarray:
-    """A static camera in front of the table, ~0.8 m away, looking down at ~42 degrees."""
+    """A static camera in front of the table, 0.55-0.8 m away, looking down at ~42 degrees."""
     az = np.radians(-90 + rng.uniform(-12, 12))
     elev = np.radians(42 + rng.uniform(-4, 4))
-    dist = 0.85 if scene.bimanual else 0.78
+    dist = scene.demo_distance
     target = np.asarray(scene.target) + np.array([0.0, 0.0, -0.02])
     eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)])
     return look_at(eye, target)
