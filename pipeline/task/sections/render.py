@@ -31,6 +31,7 @@ class Randomisation(StrictModel):
     camera_translation_m: NonNegative = 0.02
     camera_rotation_deg: NonNegative = 5.0
     placement: bool = True
+    robot_joints: bool = True
     robot_joint_noise_rad: NonNegative = 0.02
     table_texture: bool = True
     background_texture: bool = True
