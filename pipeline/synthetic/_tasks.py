@@ -250,7 +250,8 @@ def open_drawer(rng: np.random.Generator, tex: int) -> TaskScene:
     dd, dw, dh = 0.26, W - 2 * t - 0.006, 0.15
     drawer = merge(
         [
-            box((0.018, W - 0.01, H - 2 * t - 0.01), (-0.009, 0, (H - 2 * t - 0.01) / 2)),
+            # The front stands 4 mm proud of the cabinet, so no face of one lies in a face of the other.
+            box((0.018, W - 0.01, H - 2 * t - 0.01), (-0.005, 0, (H - 2 * t - 0.01) / 2)),
             box((dd, dw, 0.01), (-dd / 2, 0, 0.005)),
             box((dd, 0.01, dh), (-dd / 2, dw / 2 - 0.005, dh / 2)),
             box((dd, 0.01, dh), (-dd / 2, -dw / 2 + 0.005, dh / 2)),

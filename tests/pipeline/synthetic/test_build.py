@@ -11,11 +11,14 @@ import av
 import cv2
 import numpy as np
 import pytest
+import open3d as o3d
 import trimesh
 
 from pipeline.geometry.poses import as_matrix, compose, invert
 from pipeline.synthetic import EXAMPLES, SIZES, build_example
 from pipeline.task import Workspace
+
+HAND_LABEL = 255
 
 SMALL = SIZES["small"]
 
@@ -25,25 +28,32 @@ def mug() -> Workspace:
     return build_example("mug_coffee_maker", size="small")
 
 
-def _silhouette(mesh: trimesh.Trimesh, T_cam_part: np.ndarray, K: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Rasterise the mesh's triangles (OpenCV pixel centres) into a boolean mask."""
-    M = as_matrix(T_cam_part)
-    p = np.asarray(mesh.vertices) @ M[:3, :3].T + M[:3, 3]
-    assert (p[:, 2] > 0.01).all()
-    uv = p[:, :2] / p[:, 2:3] * np.diag(K)[:2] + K[:2, 2]
-    mask = np.zeros((h, w), np.uint8)
-    shift = 4
-    tris = np.round(uv[np.asarray(mesh.faces)] * (1 << shift)).astype(np.int32)
-    for tri in tris:  # one by one: fillPoly's even-odd rule would cancel overlapping triangles
-        cv2.fillConvexPoly(mask, tri, 1, lineType=cv2.LINE_8, shift=shift)
-    return mask.astype(bool)
+def _raycast_labels(
+    meshes: list[trimesh.Trimesh], T_cam_parts: np.ndarray, K: np.ndarray, w: int, h: int
+) -> np.ndarray:
+    """Part index + 1 seen through every pixel centre (OpenCV convention), 0 where no part: exact visibility."""
+    scene = o3d.t.geometry.RaycastingScene()
+    for mesh, T in zip(meshes, T_cam_parts, strict=True):
+        M = as_matrix(T)
+        v = (np.asarray(mesh.vertices) @ M[:3, :3].T + M[:3, 3]).astype(np.float32)
+        scene.add_triangles(v, np.asarray(mesh.faces, np.uint32))
+    u, vv = np.meshgrid(np.arange(w), np.arange(h))
+    d = np.stack([(u - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    rays = np.concatenate([np.zeros_like(d), d], -1).astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    ids = hit["geometry_ids"].numpy().astype(np.int64)
+    return np.where(np.isfinite(hit["t_hit"].numpy()), ids + 1, 0).astype(np.uint8)
 
 
-def _iou_visible(pred: np.ndarray, labels: np.ndarray, label: int) -> float:
-    """IoU of a part's projected silhouette against its rendered pixels, ignoring pixels of anything in front."""
-    considered = (labels == 0) | (labels == label)
-    a, b = pred & considered, labels == label
-    return float((a & b).sum() / max((a | b).sum(), 1))
+def _ious(pred: np.ndarray, rendered: np.ndarray, parts: int, min_pixels: int = 300) -> list[float]:
+    """Per-part IoU of ray-cast against rendered labels, over pixels no hand covers."""
+    free = rendered != HAND_LABEL
+    out = []
+    for p in range(1, parts + 1):
+        a, b = (pred == p) & free, (rendered == p) & free
+        if b.sum() >= min_pixels:
+            out.append(float((a & b).sum() / (a | b).sum()))
+    return out
 
 
 def _meshes(ws: Workspace) -> dict[str, trimesh.Trimesh]:
@@ -102,12 +112,9 @@ def test_demo_poses_project_onto_rendered_masks(mug: Workspace) -> None:
     T_cw = invert(demo["T_world_cam"])
     np.testing.assert_allclose(compose(T_cw[None, None], demo["T_world_part"]), demo["T_cam_part"], atol=1e-9)
     ious = []
-    for frame, labels in zip(masks["frames"], masks["masks"], strict=True):
-        for p, name in enumerate(names):
-            if (labels == p + 1).sum() < 200:
-                continue
-            sil = _silhouette(meshes[name], demo["T_cam_part"][frame, p], demo["K"], int(demo["width"]), int(demo["height"]))
-            ious.append(_iou_visible(sil, labels, p + 1))
+    for frame, rendered in zip(masks["frames"], masks["masks"], strict=True):
+        pred = _raycast_labels([meshes[n] for n in names], demo["T_cam_part"][frame], demo["K"], int(demo["width"]), int(demo["height"]))
+        ious += _ious(pred, rendered, len(names))
     assert len(ious) >= 10
     assert min(ious) >= 0.95, ious
 
@@ -119,19 +126,73 @@ def test_scan_poses_project_onto_rendered_masks(mug: Workspace) -> None:
     masks = np.load(gt / "scan_masks.npz")
     meshes = _meshes(mug)
     by_file = {c["file"]: np.asarray(c["T_world_cam"]) for c in cams["images"]}
-    K = np.asarray(cams["K"])
     ious = []
-    for f, labels in zip(masks["files"], masks["masks"], strict=True):
+    for f, rendered in zip(masks["files"], masks["masks"], strict=True):
         T_cw = invert(by_file[str(f)])
-        for p, part in enumerate(scene["parts"]):
-            if (labels == p + 1).sum() < 200:
-                continue
-            T_cp = compose(T_cw, np.asarray(part["T_world_part_scan"]))
-            sil = _silhouette(meshes[part["name"]], T_cp, K, cams["width"], cams["height"])
-            ious.append(_iou_visible(sil, labels, p + 1))
+        T_cp = np.stack([compose(T_cw, np.asarray(p["T_world_part_scan"])) for p in scene["parts"]])
+        pred = _raycast_labels([meshes[p["name"]] for p in scene["parts"]], T_cp, np.asarray(cams["K"]), cams["width"], cams["height"])
+        ious += _ious(pred, rendered, len(scene["parts"]))
     assert len(ious) >= 5
     assert min(ious) >= 0.95, ious
 
 
 def test_examples_are_named() -> None:
     assert EXAMPLES == ("pick_toy", "mug_coffee_maker", "open_drawer", "turn_faucet", "lift_box_bimanual")
+
+
+def test_cached_build_returns_at_once(mug: Workspace) -> None:
+    import time
+
+    t0 = time.perf_counter()
+    again = build_example("mug_coffee_maker", size="small")
+    assert again.root == mug.root
+    assert time.perf_counter() - t0 < 2.0
+
+
+def test_refuses_a_folder_that_is_not_an_example(tmp_path) -> None:
+    from pipeline.errors import R2R2RError
+
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep me")
+    with pytest.raises(R2R2RError, match="not a synthetic example"):
+        build_example("pick_toy", tmp_path / "mine")
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
+    with pytest.raises(R2R2RError, match="unknown example"):
+        build_example("juggle")
+
+
+@pytest.mark.slow
+def test_same_seed_same_ground_truth_bytes(mug: Workspace, tmp_path) -> None:
+    again = build_example("mug_coffee_maker", tmp_path / "mug", size="small", seed=0)
+    files = sorted(p.relative_to(mug.root) for p in mug.ground_truth_dir.rglob("*") if p.is_file())
+    assert len(files) >= 10
+    for rel in files:
+        assert (again.root / rel).read_bytes() == (mug.root / rel).read_bytes(), rel
+    for rel in sorted(p.relative_to(mug.root) for p in mug.scan_path().glob("*.jpg")):
+        assert (again.root / rel).read_bytes() == (mug.root / rel).read_bytes(), rel
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in EXAMPLES if n != "mug_coffee_maker"])
+def test_every_example_is_self_consistent(name: str) -> None:
+    ws = build_example(name, size="small")
+    scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
+    demo = np.load(ws.ground_truth_dir / "demo.npz")
+    masks = np.load(ws.ground_truth_dir / "demo_masks.npz")
+    meshes = _meshes(ws)
+    names = [str(n) for n in demo["part_names"]]
+    assert ws.load().bimanual == (name == "lift_box_bimanual") == (len(demo["hand_names"]) == 2)
+    ious = []
+    for frame, rendered in zip(masks["frames"], masks["masks"], strict=True):
+        pred = _raycast_labels([meshes[n] for n in names], demo["T_cam_part"][frame], demo["K"], int(demo["width"]), int(demo["height"]))
+        ious += _ious(pred, rendered, len(names))
+    assert min(ious) >= 0.95, ious
+    # The grasped part moves between grasp and release and nowhere else.
+    for hand, part in scene["grasped"].items():
+        p = names.index(part)
+        g, r = scene["grasp_frame"][hand], scene["release_frame"][hand]
+        track = demo["T_world_part"][:, p, 4:]
+        assert np.allclose(track[: g - 1], track[0]) and np.allclose(track[r + 1 :], track[-1])
+        assert np.linalg.norm(track[-1] - track[0]) > 0.03 or scene["joints"]
+    for j in scene["joints"]:
+        assert j["type"] in ("prismatic", "revolute") and abs(np.linalg.norm(j["axis_world"]) - 1) < 1e-9
