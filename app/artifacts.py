@@ -284,6 +284,7 @@ class Episode:
     phase: npt.NDArray[np.uint8]
     fps: float
     placement_json: str
+    T_world_base: F64 | None = None
 
     @property
     def steps(self) -> int:
@@ -308,6 +309,9 @@ def load_episode(ws: Workspace, index: int) -> Episode | None:
             phase=np.asarray(z.get("phase", np.zeros(len(z["qpos"]))), dtype=np.uint8),
             fps=float(z.get("fps", 30.0)),
             placement_json=str(z.get("placement_json", "")),
+            T_world_base=np.asarray(z["T_world_base"], np.float64).reshape(7)
+            if "T_world_base" in z
+            else None,
         )
     except (KeyError, ValueError) as exc:
         raise R2R2RError(

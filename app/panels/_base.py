@@ -246,6 +246,14 @@ class Panel:
 
         return wrapped
 
+    def changed(self, key: str, value: Any) -> bool:
+        """Whether ``value`` differs from the one last seen under ``key`` (and remember it)."""
+        seen: dict[str, Any] = self.__dict__.setdefault("_seen", {})
+        if key in seen and seen[key] == value:
+            return False
+        seen[key] = value
+        return True
+
     def set_quietly(self, handle: Any, value: Any) -> None:
         """Assign a widget value without triggering a save."""
         with self.state.programmatic():

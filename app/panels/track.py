@@ -587,7 +587,7 @@ class TrackPanel(Panel):
         if change.from_disk:
             self.set_quietly(self.threshold, float(self.state.task.track.min_confidence))
             self._remove_gizmo()
-        if self.data is not None:
+        if self.data is not None and self.changed("track", self.state.task.track):
             self._rebuild_plot()
             self._refresh_fix_info()
             self.show_frame(int(self.slider.value))

@@ -1,0 +1,229 @@
+"""Panel callbacks driven from Python (no browser): what a user edit does to the scene and to task.json.
+
+Assigning a widget's value outside ``state.programmatic()`` is exactly what
+viser does for a browser edit (callbacks run with the new value), so these
+tests exercise the real callbacks on a real server.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+
+from app.artifacts import load_track
+from app.jobs import JobStatus
+from app.server import App, is_loopback
+from pipeline.task import Workspace
+
+
+def _task_json(app: App) -> dict[str, Any]:
+    assert app.state is not None
+    return json.loads(app.state.ws.task_path.read_text())
+
+
+def _drag(
+    gizmo: viser.TransformControlsHandle, position: np.ndarray, wxyz: np.ndarray | None = None
+) -> None:
+    """What viser does when a user drags a gizmo and lets go."""
+    gizmo.position = position
+    if wxyz is not None:
+        gizmo.wxyz = wxyz
+    for phase in ("start", "update", "end"):
+        for cb in list(gizmo._impl_aux.update_cb):
+            cb(viser.TransformControlsEvent(client=None, client_id=None, target=gizmo, phase=phase))  # type: ignore[arg-type]
+
+
+def _wait(predicate, timeout: float = 20.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+def test_binding_and_share_link(running_app: App) -> None:
+    assert running_app.server.get_host() == "127.0.0.1"
+    assert running_app.server.request_share_url() is None
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")
+
+
+def test_scrubbing_moves_parts_without_saving(running_app: App) -> None:
+    track_panel: Any = running_app.panels["track"]
+    assert running_app.state is not None
+    before = running_app.state.ws.task_path.stat().st_mtime_ns
+    data = load_track(running_app.state.ws)
+    assert data is not None
+    track_panel.slider.value = 17
+    for p, handle in enumerate(track_panel.frame_handles):
+        np.testing.assert_allclose(handle.position, data.T_world_part[17, p, 4:], atol=1e-9)
+    assert running_app.state.ws.task_path.stat().st_mtime_ns == before
+    track_panel.jump_to_next_bad()
+    assert int(track_panel.slider.value) == 40 // 3  # the fixture's low-confidence run of part 0
+
+
+def test_fixing_a_frame_and_marking_bad(running_app: App) -> None:
+    track_panel: Any = running_app.panels["track"]
+    track_panel.slider.value = 5
+    track_panel.part_dropdown.value = "box1"
+    track_panel.fix_button.value = True  # click
+    gizmo = track_panel.gizmo
+    assert gizmo is not None
+    target = np.array(gizmo.position) + np.array([0.0, 0.03, 0.0])
+    _drag(gizmo, target)
+    fixes = _task_json(running_app)["track"]["fixes"]
+    assert [(f["part"], f["frame"]) for f in fixes] == [("box1", 5)]
+    np.testing.assert_allclose(fixes[0]["T_world_part"]["xyz"], target, atol=1e-9)
+    np.testing.assert_allclose(track_panel.frame_handles[1].position, target, atol=1e-9)
+    track_panel.bad_start.value = 10
+    track_panel.bad_stop.value = 14
+    track_panel.bad_button.value = True
+    assert _task_json(running_app)["track"]["bad"] == [
+        {"part": "box1", "frames": {"start": 10, "stop": 14}}
+    ]
+    track_panel.threshold.value = 0.3
+    assert _task_json(running_app)["track"]["min_confidence"] == 0.3
+
+
+def test_placement_sliders_and_gizmo(running_app: App) -> None:
+    panel: Any = running_app.panels["placement"]
+    panel.object.value = "box0"
+    panel.x.value = (-0.1, 0.02)
+    saved = _task_json(running_app)["plan"]["placements"]["box0"]
+    assert (saved["x"]["min"], saved["x"]["max"]) == (-0.1, 0.02)
+    panel.drag.value = True
+    gizmo = panel.gizmo
+    assert gizmo is not None
+    _drag(gizmo, np.array(gizmo.position) + np.array([0.05, -0.02, 0.0]))
+    saved = _task_json(running_app)["plan"]["placements"]["box0"]
+    np.testing.assert_allclose([saved["x"]["min"], saved["x"]["max"]], [-0.05, 0.07], atol=1e-9)
+    np.testing.assert_allclose([saved["y"]["min"], saved["y"]["max"]], [-0.07, 0.03], atol=1e-9)
+    assert panel.x.value == pytest.approx((-0.05, 0.07))  # the sliders follow the gizmo
+    panel.drag.value = False
+
+
+def test_outside_edit_refreshes_widgets(running_app: App) -> None:
+    assert running_app.state is not None
+    other = Workspace.open(running_app.state.ws.root)
+    task = other.load()
+    task.track.min_confidence = 0.85
+    task.generate.episodes = 9
+    other.save(task)
+    track_panel: Any = running_app.panels["track"]
+    generate_panel: Any = running_app.panels["generate"]
+    _wait(lambda: track_panel.threshold.value == 0.85 and generate_panel.episodes.value == 9)
+    assert running_app.state.task.generate.episodes == 9
+
+
+def test_parts_picking_and_edits(running_app: App) -> None:
+    panel: Any = running_app.panels["parts"]
+    groups = panel.points.group
+    first0 = int(np.flatnonzero(groups == 0)[0])
+    first2 = int(np.flatnonzero(groups == 2)[0])
+    panel.pick_point(first0)
+    panel.pick_point(first2, add=True)
+    assert panel.selected == [0, 2]
+    panel.new_name.value = "both"
+    panel.merge_button.value = True
+    panel.pick_point(int(np.flatnonzero(groups == -1)[0]))
+    panel.table_button.value = True
+    edits = _task_json(running_app)["reconstruct"]["part_edits"]
+    assert edits == [
+        {"op": "merge", "groups": ["0", "2"], "name": "both", "role": None},
+        {"op": "assign", "groups": ["-1"], "name": "both", "role": "table"},
+    ]
+    panel.undo_button.value = True
+    assert len(_task_json(running_app)["reconstruct"]["part_edits"]) == 1
+    panel.point_a = np.array([0.0, 0.0, 0.0])
+    panel.point_b = np.array([0.1, 0.0, 0.0])
+    panel.distance.value = 0.2
+    panel.set_scale.value = True
+    scale = _task_json(running_app)["reconstruct"]["scale"]
+    assert scale["kind"] == "two_points" and scale["distance_m"] == 0.2
+    np.testing.assert_allclose(scale["point_b"], [0.1, 0.0, 0.0])
+    panel.cut.value = 0.3
+    assert _task_json(running_app)["reconstruct"]["cut_scale"] == 0.3
+
+
+def test_a_failing_stage_shows_its_error_and_the_app_lives(running_app: App) -> None:
+    panel: Any = running_app.panels["track"]
+    controls = panel.controls
+
+    def broken(progress: Any, cancel: Any) -> None:
+        raise ValueError("synthetic failure")
+
+    original = controls.runner
+    controls.runner = lambda: (broken, "")
+    try:
+        controls.run_button.value = True
+        _wait(lambda: controls.job.status.state == "failed")
+        _wait(lambda: "synthetic failure" in controls.log.content)
+        assert "failed" in controls.log.content
+    finally:
+        controls.runner = original
+    panel.slider.value = 3  # still responsive
+    assert not controls.run_button.disabled
+
+
+def test_generate_settings_and_rate(running_app: App) -> None:
+    panel: Any = running_app.panels["generate"]
+    panel.episodes.value = 2
+    panel.switches["lights"].value = False
+    saved = _task_json(running_app)
+    assert saved["generate"]["episodes"] == 2 and saved["plan"]["episodes"] == 2
+    assert saved["render"]["randomisation"]["lights"] is False
+    listener = panel.controls.job.listener
+    listener(
+        JobStatus(
+            state="running", done=3, total=6, elapsed_s=30.0, fraction=0.5, message="rendering"
+        )
+    )
+    assert "6.0 demos/min" in panel.rate.content and "ETA 0.5 min" in panel.rate.content
+
+
+def test_grasp_pin_and_delete(running_app: App) -> None:
+    from app.panels.grasps import Candidate
+
+    panel: Any = running_app.panels["grasps"]
+    panel.part.value = "box2"
+    T = np.array([1.0, 0, 0, 0, 0.0, 0.0, 0.02])
+    panel.sampled["box2"] = [Candidate(T, 0.04, 0.01, False, "right")]
+    panel.refresh()
+    panel.pin_button.value = True
+    grasps = _task_json(running_app)["plan"]["grasps"]
+    assert len(grasps) == 1 and grasps[0]["part"] == "box2" and grasps[0]["pinned"] is True
+    panel.edit_toggle.value = True
+    assert panel.gizmo is not None
+    _drag(panel.gizmo, np.array(panel.gizmo.position) + np.array([0.0, 0.0, 0.01]))
+    moved = _task_json(running_app)["plan"]["grasps"][0]["T_part_grasp"]["xyz"]
+    np.testing.assert_allclose(moved, [0.0, 0.0, 0.03], atol=1e-9)
+    panel.edit_toggle.value = False
+    panel.delete_button.value = True
+    assert _task_json(running_app)["plan"]["grasps"] == []
+
+
+def test_cameras_are_edited_in_task_json(running_app: App) -> None:
+    panel: Any = running_app.panels["robot"]
+    panel.add_camera.value = True
+    cams = _task_json(running_app)["render"]["cameras"]
+    assert [c["name"] for c in cams] == ["demo", "side", "camera1"]
+    panel.fovy.value = 40.0
+    assert _task_json(running_app)["render"]["cameras"][2]["fovy_deg"] == 40.0
+    panel.camera.value = "demo"
+    panel.edit_camera.value = True
+    assert panel.cam_gizmo is not None
+    target = np.array(panel.cam_gizmo.position) + np.array([0.0, 0.0, 0.05])
+    _drag(panel.cam_gizmo, target)
+    np.testing.assert_allclose(
+        _task_json(running_app)["render"]["cameras"][0]["T_world_cam"]["xyz"], target, atol=1e-9
+    )
+    panel.edit_camera.value = False
+    panel.camera.value = "camera1"
+    panel.remove_camera.value = True
+    assert len(_task_json(running_app)["render"]["cameras"]) == 2
