@@ -24,8 +24,10 @@ if TYPE_CHECKING:
 
 def lerobot_dataset_class() -> type[LeRobotDataset]:
     """``LeRobotDataset``, imported on first use (lerobot pulls in torch)."""
+    import av
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    av.logging.set_level(av.logging.ERROR)
     logging.getLogger("libav").setLevel(logging.ERROR)
     return LeRobotDataset
 

@@ -1,0 +1,185 @@
+"""The LeRobot writer: what it stores, resuming, and surviving SIGKILL anywhere."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.errors import R2R2RError
+from pipeline.export import DatasetSpec, DatasetWriter, RenderedEpisode, compute_actions
+from pipeline.export import _sidecar as sidecar
+from pipeline.export._lerobot import open_dataset
+from pipeline.export.validate import validate_dataset
+from pipeline.task import Workspace
+
+from ._crash import run_until_killed
+from .conftest import INSTRUCTION, new_workspace
+
+pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
+
+
+def _by_index(root: Path) -> dict[int, dict[str, np.ndarray]]:
+    """Per r2r2r episode index, the stored per-frame columns."""
+    ds = open_dataset(root)
+    hf = ds.hf_dataset.with_format("numpy")[:]
+    records = sidecar.read_episode_records(root)
+    out = {}
+    for r in records:
+        rows = hf["episode_index"] == r.episode_index
+        out[r.index] = {k: np.asarray(v)[rows] for k, v in hf.items()}
+    return out
+
+
+def test_dataset_holds_what_was_written(
+    dataset: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ds = open_dataset(dataset)
+    assert ds.meta.total_episodes == 3 and ds.fps == 10
+    assert ds.meta.robot_type == "panda"
+    feats = ds.meta.features
+    assert feats["observation.state"]["names"] == list(spec.joint_names)
+    assert feats["action"]["names"][-1] == "gripper" and len(feats["action"]["names"]) == 8
+    assert feats["observation.images.front"]["dtype"] == "video"
+    assert ds[0]["task"] == INSTRUCTION
+    stored = _by_index(dataset)
+    for ep in episodes:
+        got = stored[ep.index]
+        np.testing.assert_array_equal(got["observation.state"], ep.qpos)
+        np.testing.assert_allclose(got["action"], compute_actions(spec, ep), atol=1e-6)
+        np.testing.assert_allclose(
+            got["observation.eef_pose"], ep.T_world_eef.reshape(ep.length, -1)
+        )
+        np.testing.assert_array_equal(got["r2r2r.phase"], ep.phase)
+        np.testing.assert_array_equal(got["frame_index"], np.arange(ep.length))
+    records = sidecar.read_episode_records(dataset)
+    assert [(r.index, r.seed, r.grasped) for r in records] == [
+        (e.index, e.seed, ["cube"]) for e in episodes
+    ]
+    assert records[0].randomisation == episodes[0].randomisation
+    meta = sidecar.read_dataset_record(dataset)
+    assert meta is not None and meta.joint_limits is not None
+    assert meta.joint_limits[3] == pytest.approx((-3.0718, -0.0698))
+    image = ds[5]["observation.images.front"]
+    assert tuple(image.shape) == (3, spec.height, spec.width)
+    decoded = image.numpy().transpose(1, 2, 0) * 255.0
+    assert np.abs(decoded - episodes[0].images["front"][5]).mean() < 6.0  # AV1 at CRF 30
+
+
+def test_resume_appends_to_a_complete_dataset_without_duplicates(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False) as w:
+        w.write_episode(episodes[0])
+    first = sorted(p.name for p in (ws.dataset_dir / "data").rglob("*.parquet"))
+    w = DatasetWriter.open(ws, spec, resume=True)
+    assert w.done_episodes() == {0}
+    with pytest.raises(ValueError, match="already in the dataset"):
+        w.write_episode(episodes[0])
+    w.write_episode(episodes[2])
+    assert w.done_episodes() == {0, 2}
+    w.close()
+    assert sorted(_by_index(ws.dataset_dir)) == [0, 2]
+    assert set(first) < {p.name for p in (ws.dataset_dir / "data").rglob("*.parquet")}
+    assert not (ws.root / "dataset.partial").exists()
+
+
+def test_a_new_run_leaves_the_old_dataset_until_it_closes(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False) as w:
+        w.write_episode(episodes[0])
+    before = {p: p.read_bytes() for p in ws.dataset_dir.rglob("*") if p.is_file()}
+    with pytest.raises(RuntimeError), DatasetWriter.open(ws, spec, resume=False) as w:
+        w.write_episode(episodes[1])
+        raise RuntimeError("rendering failed")
+    assert {p: p.read_bytes() for p in ws.dataset_dir.rglob("*") if p.is_file()} == before
+    # The interrupted run was committed, so resuming continues it.
+    w = DatasetWriter.open(ws, spec, resume=True)
+    assert w.done_episodes() == {1}
+    w.close()
+    assert sorted(_by_index(ws.dataset_dir)) == [1]
+
+
+def test_bad_episodes_are_refused(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ws = new_workspace(tmp_path)
+    w = DatasetWriter.open(ws, spec, resume=False)
+    ep = episodes[0]
+    with pytest.raises(ValueError, match="T_world_eef has shape"):
+        w.write_episode(replace(ep, T_world_eef=ep.T_world_eef[:-1]))
+    with pytest.raises(ValueError, match="no images for camera"):
+        w.write_episode(replace(ep, images={}))
+    with pytest.raises(ValueError, match="fps"):
+        w.write_episode(replace(ep, fps=30.0))
+    assert w.done_episodes() == set()
+    assert w.close() is None  # nothing written: dataset/ untouched
+
+
+def test_resume_with_another_schema_is_a_user_error(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False) as w:
+        w.write_episode(episodes[0])
+    with pytest.raises(R2R2RError, match="other settings"):
+        DatasetWriter.open(ws, replace(spec, action="eef_delta"), resume=True)
+
+
+def test_eef_action_dataset(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ws = new_workspace(tmp_path)
+    eef = replace(spec, action="eef_absolute")
+    with DatasetWriter.open(ws, eef, resume=False) as w:
+        w.write_episode(episodes[1])
+    ds = open_dataset(ws.dataset_dir)
+    assert ds.meta.features["action"]["names"][:4] == ["x", "y", "z", "rot6d_0"]
+    got = _by_index(ws.dataset_dir)[1]["action"]
+    np.testing.assert_allclose(got[:-1, :3], episodes[1].T_world_eef[1:, 0, 4:], atol=1e-6)
+
+
+KILL_POINTS = {
+    "add_frame": {0, 1},
+    "encode": {0, 1},
+    "metadata": {0, 1},
+    "after_write": {0, 1},
+    "finalize": {0, 1},
+    "commit": {0, 1},
+    "publish": {0, 1, 2},
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("point", sorted(KILL_POINTS))
+def test_sigkill_anywhere_then_resume_gives_exactly_the_episodes(
+    tmp_path: Path, point: str, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    ws = new_workspace(tmp_path)
+    assert run_until_killed(ws.root, spec, episodes, point) == 9
+
+    writer = DatasetWriter.open(Workspace.open(ws.root), spec, resume=True, checkpoint_every=2)
+    assert writer.done_episodes() == KILL_POINTS[point]
+    for ep in episodes:
+        if ep.index not in writer.done_episodes():
+            writer.write_episode(ep)
+    writer.close()
+
+    stored = _by_index(ws.dataset_dir)
+    assert sorted(stored) == [0, 1, 2]
+    ds = open_dataset(ws.dataset_dir)
+    assert ds.meta.total_episodes == 3 and len(ds) == sum(e.length for e in episodes)
+    for ep in episodes:
+        np.testing.assert_array_equal(stored[ep.index]["observation.state"], ep.qpos)
+    report = validate_dataset(ws.dataset_dir)
+    assert report.ok, report.table()
+    leftovers = [
+        p.name for p in ws.dataset_dir.iterdir() if p.name not in ("data", "meta", "videos")
+    ]
+    assert leftovers == []
+    assert not (ws.root / "dataset.partial").exists() and not (ws.root / "dataset.old").exists()
