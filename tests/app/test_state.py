@@ -84,7 +84,11 @@ def test_watcher_thread_sees_outside_edits_and_manifests(state: TaskState) -> No
     changes: list[TaskChange] = []
     artifacts: list[ArtifactChange] = []
     got = threading.Event()
-    state.subscribe(lambda c: (changes.append(c), got.set()))
+    def on_change(c: TaskChange) -> None:
+        changes.append(c)
+        got.set()
+
+    state.subscribe(on_change)
     state.subscribe_artifacts(artifacts.append)
     state.start_watching()
     other = Workspace.open(state.ws.root)
