@@ -9,6 +9,7 @@ and written into the MuJoCo model's geom poses of the hand's mocap body.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,9 @@ SLEEVE = (0.18, 0.26, 0.45, 1.0)
 PALM_HALF = (0.044, 0.040, 0.012)
 
 # name, base (x, y, z) in the palm frame, segment lengths, radius, splay (rad about z).
-_FINGERS: tuple[tuple[str, tuple[float, float, float], tuple[float, float, float], float, float], ...] = (
+_FINGERS: tuple[
+    tuple[str, tuple[float, float, float], tuple[float, float, float], float, float], ...
+] = (
     ("index", (0.043, 0.028, 0.0), (0.040, 0.025, 0.020), 0.0090, 0.06),
     ("middle", (0.045, 0.009, 0.0), (0.045, 0.028, 0.021), 0.0093, 0.0),
     ("ring", (0.043, -0.010, 0.0), (0.042, 0.026, 0.020), 0.0088, -0.06),
@@ -61,7 +64,9 @@ def _chain(base: np.ndarray, d0: np.ndarray, axis: np.ndarray, lengths, flex) ->
     return pts
 
 
-def hand_capsules(closure: float, curl: float = 1.0, left: bool = False) -> tuple[list[Capsule], dict[str, np.ndarray]]:
+def hand_capsules(
+    closure: float, curl: float = 1.0, left: bool = False
+) -> tuple[list[Capsule], dict[str, np.ndarray]]:
     """The finger capsules (hand frame) and fingertip points ``{"thumb", ...}`` for a closure.
 
     ``curl`` scales the closed flexion (per task: small for a flat-hand hold,
@@ -78,7 +83,7 @@ def hand_capsules(closure: float, curl: float = 1.0, left: bool = False) -> tupl
         axis = np.cross(d0, [0.0, 0.0, 1.0])  # rotating d0 about it curls towards +z
         axis = axis / np.linalg.norm(axis)
         pts = _chain(np.asarray(base, float), d0, axis, lengths, flex)
-        for a, b in zip(pts[:-1], pts[1:], strict=True):
+        for a, b in itertools.pairwise(pts):
             caps.append(Capsule(a, b, radius))
         tip_dir = pts[-1] - pts[-2]
         tips[name] = pts[-1] + radius * tip_dir / np.linalg.norm(tip_dir)
@@ -88,9 +93,11 @@ def hand_capsules(closure: float, curl: float = 1.0, left: bool = False) -> tupl
     target = np.array([0.35, -0.55, 0.75])
     axis = np.cross(d0, target)
     axis /= np.linalg.norm(axis)
-    thumb_flex = np.array([0.15, 0.2, 0.2]) + c * (np.array([0.35, 0.45, 0.4]) * curl - np.array([0.15, 0.2, 0.2]))
+    thumb_flex = np.array([0.15, 0.2, 0.2]) + c * (
+        np.array([0.35, 0.45, 0.4]) * curl - np.array([0.15, 0.2, 0.2])
+    )
     pts = _chain(np.asarray(_THUMB_BASE, float), d0, axis, _THUMB_LENGTHS, thumb_flex)
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
+    for a, b in itertools.pairwise(pts):
         caps.append(Capsule(a, b, _THUMB_RADIUS))
     tip_dir = pts[-1] - pts[-2]
     tips["thumb"] = pts[-1] + _THUMB_RADIUS * tip_dir / np.linalg.norm(tip_dir)
@@ -108,5 +115,5 @@ def capsule_pose(cap: Capsule) -> tuple[np.ndarray, np.ndarray, float]:
     """MuJoCo geom ``pos``, ``quat`` (wxyz, local z along the capsule) and half-length."""
     d = cap.to_xyz - cap.from_xyz
     length = float(np.linalg.norm(d))
-    R, _ = Rotation.align_vectors([d / length], [[0.0, 0.0, 1.0]])
+    R = Rotation.align_vectors([d / length], [[0.0, 0.0, 1.0]])[0]
     return (cap.from_xyz + cap.to_xyz) / 2, R.as_quat(scalar_first=True), length / 2

@@ -41,13 +41,17 @@ def save_json(path: Path, data: Any) -> None:
 
 def save_jpeg(path: Path, rgb: np.ndarray, quality: int = 92) -> None:
     """An RGB ``(H, W, 3) uint8`` image as a JPEG file."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    ok, buf = cv2.imencode(
+        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
+    )
     if not ok:
         raise RuntimeError(f"JPEG encoding failed for {path}")
     path.write_bytes(buf.tobytes())
 
 
-def write_video(path: Path, frames: Iterable[np.ndarray], fps: int, width: int, height: int, crf: int = 18) -> int:
+def write_video(
+    path: Path, frames: Iterable[np.ndarray], fps: int, width: int, height: int, crf: int = 18
+) -> int:
     """Encode RGB frames as H.264 (yuv420p) MP4 with PyAV; returns the frame count."""
     count = 0
     with av.open(str(path), mode="w") as container:

@@ -20,7 +20,14 @@ import trimesh
 from ._textures import Image
 
 # Atlas tile (column, row) per dominant direction, 3 columns x 2 rows.
-_TILES = {(0, 1): (0, 0), (0, -1): (1, 0), (1, 1): (2, 0), (1, -1): (0, 1), (2, 1): (1, 1), (2, -1): (2, 1)}
+_TILES = {
+    (0, 1): (0, 0),
+    (0, -1): (1, 0),
+    (1, 1): (2, 0),
+    (1, -1): (0, 1),
+    (2, 1): (1, 1),
+    (2, -1): (2, 1),
+}
 _MARGIN = 0.02
 
 
@@ -45,14 +52,20 @@ class PartMesh:
         """``<name>.obj``, ``<name>.mtl`` and ``<name>.png`` as bytes (the ground-truth files)."""
         png = _png(self.texture)
         out = io.StringIO()
-        out.write(f"# r2r2r synthetic part '{self.name}', part frame, metres\nmtllib {self.name}.mtl\n")
+        out.write(
+            f"# r2r2r synthetic part '{self.name}', part frame, metres\nmtllib {self.name}.mtl\n"
+        )
         out.write(f"o {self.name}\n")
         out.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in self.vertices)
         out.writelines(f"vt {u:.6f} {v:.6f}\n" for u, v in self.uv)
         out.write(f"usemtl {self.name}\n")
         out.writelines(f"f {a}/{a} {b}/{b} {c}/{c}\n" for a, b, c in self.faces + 1)
         mtl = f"newmtl {self.name}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {self.name}.png\n"
-        return {f"{self.name}.obj": out.getvalue().encode(), f"{self.name}.mtl": mtl.encode(), f"{self.name}.png": png}
+        return {
+            f"{self.name}.obj": out.getvalue().encode(),
+            f"{self.name}.mtl": mtl.encode(),
+            f"{self.name}.png": png,
+        }
 
 
 def _png(image: Image) -> bytes:
@@ -63,12 +76,16 @@ def _png(image: Image) -> bytes:
 
 def compose(pieces: list[trimesh.Trimesh]) -> trimesh.Trimesh:
     """Concatenate primitives into one mesh (overlaps are fine: only the surface is rendered)."""
-    return trimesh.util.concatenate(pieces)
+    out = trimesh.util.concatenate(pieces)
+    assert isinstance(out, trimesh.Trimesh)
+    return out
 
 
 def box(extents: tuple[float, float, float], centre: tuple[float, float, float]) -> trimesh.Trimesh:
     """An axis-aligned box with ``extents`` (full sizes, m) centred at ``centre``."""
-    return trimesh.creation.box(extents=extents, transform=trimesh.transformations.translation_matrix(centre))
+    return trimesh.creation.box(
+        extents=extents, transform=trimesh.transformations.translation_matrix(centre)
+    )
 
 
 def cylinder(
@@ -86,15 +103,21 @@ def cylinder(
     return m
 
 
-def torus(major: float, minor: float, centre: tuple[float, float, float], axis: tuple[float, float, float]) -> trimesh.Trimesh:
+def torus(
+    major: float, minor: float, centre: tuple[float, float, float], axis: tuple[float, float, float]
+) -> trimesh.Trimesh:
     """A torus with its symmetry ``axis`` through ``centre``."""
-    m = trimesh.creation.torus(major_radius=major, minor_radius=minor, major_sections=24, minor_sections=10)
+    m = trimesh.creation.torus(
+        major_radius=major, minor_radius=minor, major_sections=24, minor_sections=10
+    )
     m.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], np.asarray(axis, float)))
     m.apply_translation(centre)
     return m
 
 
-def sphere(radius: float, centre: tuple[float, float, float], scale: tuple[float, float, float] = (1, 1, 1)) -> trimesh.Trimesh:
+def sphere(
+    radius: float, centre: tuple[float, float, float], scale: tuple[float, float, float] = (1, 1, 1)
+) -> trimesh.Trimesh:
     """An (optionally ellipsoidal) icosphere."""
     m = trimesh.creation.icosphere(subdivisions=2, radius=radius)
     m.apply_scale(scale)

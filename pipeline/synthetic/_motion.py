@@ -40,9 +40,10 @@ def blend(
     q = slerp(T_a[:4], T_b[:4], [s])[0]
     bump = float(np.sin(np.pi * s))
     if tilt_axis is not None and tilt_deg:
-        q = (Rotation.from_rotvec(np.radians(tilt_deg * bump) * np.asarray(tilt_axis)) * Rotation.from_quat(q, scalar_first=True)).as_quat(
-            scalar_first=True
-        )
+        q = (
+            Rotation.from_rotvec(np.radians(tilt_deg * bump) * np.asarray(tilt_axis))
+            * Rotation.from_quat(q, scalar_first=True)
+        ).as_quat(scalar_first=True)
     xyz = (1 - s) * T_a[4:] + s * T_b[4:] + np.array([0.0, 0.0, lift * bump])
     return pose(q, xyz)
 
@@ -68,10 +69,11 @@ def rot_z(deg: float) -> FloatArray:
 
 def quat_from_axes(x: npt.ArrayLike, z: npt.ArrayLike) -> FloatArray:
     """wxyz quaternion of the frame with given x and (approximately) z axes, re-orthonormalised."""
-    x = np.asarray(x, np.float64)
-    x /= np.linalg.norm(x)
-    z = np.asarray(z, np.float64)
-    z = z - np.dot(z, x) * x
-    z /= np.linalg.norm(z)
-    y = np.cross(z, x)
-    return Rotation.from_matrix(np.stack([x, y, z], axis=1)).as_quat(scalar_first=True)
+    xa = np.asarray(x, np.float64)
+    xa = xa / np.linalg.norm(xa)
+    za = np.asarray(z, np.float64)
+    za = za - np.dot(za, xa) * xa
+    za = za / np.linalg.norm(za)
+    return Rotation.from_matrix(np.stack([xa, np.cross(za, xa), za], axis=1)).as_quat(
+        scalar_first=True
+    )

@@ -67,7 +67,9 @@ def scene_xml(parts: Sequence[PartMesh], hands: Sequence[HandSpec], width: int, 
     bodies = []
     for p in parts:
         assets.append(f'<texture name="t_{p.name}" type="2d" file="{p.name}.png"/>')
-        assets.append(f'<material name="m_{p.name}" texture="t_{p.name}" specular="0.2" shininess="0.3"/>')
+        assets.append(
+            f'<material name="m_{p.name}" texture="t_{p.name}" specular="0.2" shininess="0.3"/>'
+        )
         assets.append(f'<mesh name="{p.name}" file="{p.name}.obj" inertia="shell"/>')
         bodies.append(
             f'<body name="part_{p.name}" mocap="true">'
@@ -91,7 +93,9 @@ def scene_xml(parts: Sequence[PartMesh], hands: Sequence[HandSpec], width: int, 
                 f'<geom name="h_{h.name}_{i}" type="capsule" size="0.01 0.01" rgba="{_rgba(colour)}" '
                 'contype="0" conaffinity="0"/>'
             )
-        bodies.append(f'<body name="hand_{h.name}" mocap="true" pos="0 0 -5">{"".join(geoms)}</body>')
+        bodies.append(
+            f'<body name="hand_{h.name}" mocap="true" pos="0 0 -5">{"".join(geoms)}</body>'
+        )
     return f"""<mujoco model="r2r2r_synthetic">
   <compiler angle="radian"/>
   <statistic extent="2" center="0 0 0.2"/>
@@ -119,7 +123,11 @@ def scene_xml(parts: Sequence[PartMesh], hands: Sequence[HandSpec], width: int, 
 
 def scene_assets(parts: Sequence[PartMesh], env: Environment) -> dict[str, bytes]:
     """The in-memory files :func:`scene_xml` refers to."""
-    files = {"env_table.png": _png(env.table), "env_wall.png": _png(env.wall), "env_floor.png": _png(env.floor)}
+    files = {
+        "env_table.png": _png(env.table),
+        "env_wall.png": _png(env.wall),
+        "env_floor.png": _png(env.floor),
+    }
     for p in parts:
         files.update({k: v for k, v in p.obj_files().items() if not k.endswith(".mtl")})
     return files
@@ -139,7 +147,9 @@ class SceneRenderer:
         self.parts = list(parts)
         self.hands = list(hands)
         self.width, self.height = width, height
-        self.model = mujoco.MjModel.from_xml_string(scene_xml(parts, hands, width, height), scene_assets(parts, env))
+        self.model = mujoco.MjModel.from_xml_string(
+            scene_xml(parts, hands, width, height), scene_assets(parts, env)
+        )
         self.data = mujoco.MjData(self.model)
         # Two GL contexts: anti-aliased colour, and single-sample ids (a multisample
         # resolve would blend neighbouring ids into wrong ones at edges).
@@ -150,13 +160,18 @@ class SceneRenderer:
         self._cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
         m = self.model
         self._part_mocap = [
-            int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"part_{p.name}")]) for p in parts
+            int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"part_{p.name}")])
+            for p in parts
         ]
         self._hand_mocap = [
-            int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"hand_{h.name}")]) for h in hands
+            int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"hand_{h.name}")])
+            for h in hands
         ]
         self._hand_geoms = [
-            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"h_{h.name}_{i}") for i in range(len(hand_capsules(0.0)[0]))]
+            [
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"h_{h.name}_{i}")
+                for i in range(len(hand_capsules(0.0)[0]))
+            ]
             for h in hands
         ]
         for gids in self._hand_geoms:
@@ -167,7 +182,9 @@ class SceneRenderer:
             labels[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"g_{p.name}")] = i + 1
         for h in hands:
             for g in range(m.ngeom):
-                if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith(f"h_{h.name}_"):
+                if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith(
+                    f"h_{h.name}_"
+                ):
                     labels[g] = HAND_LABEL
         self._labels = labels
 
@@ -175,7 +192,9 @@ class SceneRenderer:
         self._renderer.close()
         self._seg_renderer.close()
 
-    def set_state(self, T_world_part: npt.NDArray[np.float64], hands: Sequence[HandPose | None] = ()) -> None:
+    def set_state(
+        self, T_world_part: npt.NDArray[np.float64], hands: Sequence[HandPose | None] = ()
+    ) -> None:
         """Place every part (``(P, 7)`` poses) and hand (None or invisible: hidden under the floor)."""
         d, m = self.data, self.model
         for i, mid in enumerate(self._part_mocap):

@@ -16,7 +16,8 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry.poses import compose, pose
 from ._hand import HandPose
-from ._meshes import PartMesh, box, compose as merge, cylinder, sphere, textured_part, torus
+from ._meshes import PartMesh, box, cylinder, sphere, textured_part, torus
+from ._meshes import compose as merge
 from ._motion import FloatArray, blend, phase, quat_from_axes, rot_z
 from ._scene import HandSpec
 from ._textures import object_texture
@@ -137,6 +138,10 @@ class TaskScene:
         return out
 
 
+def _xyz(v: FloatArray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def _x_axis(T: FloatArray) -> FloatArray:
     return Rotation.from_quat(T[:4], scalar_first=True).apply([1.0, 0.0, 0.0])
 
@@ -146,7 +151,11 @@ def _z_axis(T: FloatArray) -> FloatArray:
 
 
 def _rigid_carry(
-    T0: FloatArray, T1: FloatArray, lift: float, tilt_axis: tuple[float, float, float], tilt_deg: float
+    T0: FloatArray,
+    T1: FloatArray,
+    lift: float,
+    tilt_axis: tuple[float, float, float],
+    tilt_deg: float,
 ) -> Callable[[float], FloatArray]:
     axis = np.asarray(tilt_axis, float) / np.linalg.norm(tilt_axis)
     return lambda s: blend(T0, T1, s, lift=lift, tilt_axis=axis, tilt_deg=tilt_deg)
@@ -171,7 +180,11 @@ def pick_toy(rng: np.random.Generator, tex: int) -> TaskScene:
             sphere(0.008, (0.026, 0.0, 0.106)),
         ]
     )
-    parts = [textured_part("toy", toy, _tex(rng, tex, (0.9, 0.45, 0.1), (0.95, 0.8, 0.2), (0.3, 0.55, 0.85)))]
+    parts = [
+        textured_part(
+            "toy", toy, _tex(rng, tex, (0.9, 0.45, 0.1), (0.95, 0.8, 0.2), (0.3, 0.55, 0.85))
+        )
+    ]
     T0 = pose(rot_z(10), (0.06, -0.04, 0.0))
     T1 = pose(rot_z(70), (-0.13, 0.07, 0.0))
     # A claw grasp from above, the person at the table's right (+x).
@@ -210,8 +223,14 @@ def mug_coffee_maker(rng: np.random.Generator, tex: int) -> TaskScene:
         ]
     )
     parts = [
-        textured_part("mug", mug, _tex(rng, tex, (0.85, 0.2, 0.15), (0.95, 0.9, 0.8), (0.2, 0.3, 0.6))),
-        textured_part("coffee_maker", maker, _tex(rng, tex, (0.15, 0.15, 0.17), (0.55, 0.55, 0.6), (0.8, 0.5, 0.2))),
+        textured_part(
+            "mug", mug, _tex(rng, tex, (0.85, 0.2, 0.15), (0.95, 0.9, 0.8), (0.2, 0.3, 0.6))
+        ),
+        textured_part(
+            "coffee_maker",
+            maker,
+            _tex(rng, tex, (0.15, 0.15, 0.17), (0.55, 0.55, 0.6), (0.8, 0.5, 0.2)),
+        ),
     ]
     maker_at = pose(xyz=(-0.10, 0.06, 0.0))
     T0 = pose(rot_z(-20), (0.14, -0.07, 0.0))
@@ -262,8 +281,14 @@ def open_drawer(rng: np.random.Generator, tex: int) -> TaskScene:
         ]
     )
     parts = [
-        textured_part("cabinet", cabinet, _tex(rng, tex, (0.35, 0.55, 0.35), (0.85, 0.85, 0.75), (0.55, 0.35, 0.25))),
-        textured_part("drawer", drawer, _tex(rng, tex, (0.9, 0.75, 0.3), (0.3, 0.3, 0.5), (0.85, 0.4, 0.35))),
+        textured_part(
+            "cabinet",
+            cabinet,
+            _tex(rng, tex, (0.35, 0.55, 0.35), (0.85, 0.85, 0.75), (0.55, 0.35, 0.25)),
+        ),
+        textured_part(
+            "drawer", drawer, _tex(rng, tex, (0.9, 0.75, 0.3), (0.3, 0.3, 0.5), (0.85, 0.4, 0.35))
+        ),
     ]
     # The cabinet is turned so its front (+x in the part frame) faces the camera's right-front.
     yaw = -35.0
@@ -282,12 +307,14 @@ def open_drawer(rng: np.random.Generator, tex: int) -> TaskScene:
         "cabinet",
         "drawer",
         "prismatic",
-        tuple(float(v) for v in axis),
-        tuple(float(v) for v in drawer_at[4:]),
+        _xyz(axis),
+        _xyz(drawer_at[4:]),
         (0.0, 0.22),
     )
     # Overhand: palm down over the bar, fingers curling down behind it, forearm level.
-    grasp = Grasp("right", "drawer", (0.082, 0.0, 0.145), (-1.0, 0.0, 0.12), (-0.25, 0.0, -0.97), curl=0.9)
+    grasp = Grasp(
+        "right", "drawer", (0.082, 0.0, 0.145), (-1.0, 0.0, 0.12), (-0.25, 0.0, -0.97), curl=0.9
+    )
     return TaskScene(
         name="open_drawer",
         instruction="open the drawer",
@@ -324,8 +351,12 @@ def turn_faucet(rng: np.random.Generator, tex: int) -> TaskScene:
         ]
     )
     parts = [
-        textured_part("faucet", body, _tex(rng, tex, (0.7, 0.72, 0.78), (0.25, 0.35, 0.6), (0.9, 0.6, 0.3))),
-        textured_part("handle", handle, _tex(rng, tex, (0.8, 0.15, 0.2), (0.95, 0.85, 0.75), (0.2, 0.2, 0.25))),
+        textured_part(
+            "faucet", body, _tex(rng, tex, (0.7, 0.72, 0.78), (0.25, 0.35, 0.6), (0.9, 0.6, 0.3))
+        ),
+        textured_part(
+            "handle", handle, _tex(rng, tex, (0.8, 0.15, 0.2), (0.95, 0.85, 0.75), (0.2, 0.2, 0.25))
+        ),
     ]
     faucet_at = pose(rot_z(0), (0.0, 0.04, 0.0))
     hinge = np.array([0.0, 0.04, 0.245])
@@ -336,8 +367,10 @@ def turn_faucet(rng: np.random.Generator, tex: int) -> TaskScene:
         q = q0 + (q1 - q0) * s
         return pose(rot_z(np.degrees(q)), hinge)
 
-    joint = Joint("faucet", "handle", "revolute", (0.0, 0.0, 1.0), tuple(float(v) for v in hinge), (-1.4, 1.4))
-    grasp = Grasp("right", "handle", (-0.10, 0.0, 0.058), (0.0, -1.0, -0.2), (0.0, 0.2, -1.0), curl=0.7)
+    joint = Joint("faucet", "handle", "revolute", (0.0, 0.0, 1.0), _xyz(hinge), (-1.4, 1.4))
+    grasp = Grasp(
+        "right", "handle", (-0.10, 0.0, 0.058), (0.0, -1.0, -0.2), (0.0, 0.2, -1.0), curl=0.7
+    )
     return TaskScene(
         name="turn_faucet",
         instruction="turn the faucet handle",
@@ -357,12 +390,18 @@ def turn_faucet(rng: np.random.Generator, tex: int) -> TaskScene:
 
 def lift_box_bimanual(rng: np.random.Generator, tex: int) -> TaskScene:
     bx = merge([box((0.26, 0.18, 0.15), (0, 0, 0.075)), box((0.265, 0.05, 0.02), (0, 0, 0.152))])
-    parts = [textured_part("box", bx, _tex(rng, tex, (0.7, 0.5, 0.3), (0.2, 0.45, 0.4), (0.9, 0.85, 0.7)))]
+    parts = [
+        textured_part(
+            "box", bx, _tex(rng, tex, (0.7, 0.5, 0.3), (0.2, 0.45, 0.4), (0.9, 0.85, 0.7))
+        )
+    ]
     T0 = pose(rot_z(5), (0.0, 0.02, 0.0))
     T1 = pose(rot_z(-12), (-0.04, 0.07, 0.0))
     # The person faces the camera from across the table: their right hand is on world -x.
     # Palms press down and in on the top side edges, fingers wrapping down the sides.
-    right = Grasp("right", "box", (-0.142, 0.0, 0.158), (0.0, -0.8, -0.6), (0.7, 0.0, -0.7), curl=0.6)
+    right = Grasp(
+        "right", "box", (-0.142, 0.0, 0.158), (0.0, -0.8, -0.6), (0.7, 0.0, -0.7), curl=0.6
+    )
     left = Grasp("left", "box", (0.142, 0.0, 0.158), (0.0, -0.8, -0.6), (-0.7, 0.0, -0.7), curl=0.6)
     return TaskScene(
         name="lift_box_bimanual",

@@ -115,7 +115,9 @@ def build_example(
         if _marker(path) == params:
             return Workspace.open(path)
         if path.exists() and _marker(path) is None and any(path.iterdir()):
-            raise R2R2RError(f"{path} exists and is not a synthetic example; pass another root or remove it")
+            raise R2R2RError(
+                f"{path} exists and is not a synthetic example; pass another root or remove it"
+            )
         tmp = path.parent / f".{path.name}.build-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         try:
@@ -163,7 +165,9 @@ def scan_cameras(scene: TaskScene, rng: np.random.Generator, n: int) -> list[np.
         az = 2 * np.pi * (i / n) * 1.08 + rng.normal(0, 0.04) - np.pi / 2
         elev = np.radians(32 + 16 * np.sin(3 * az + 0.5) + rng.normal(0, 3))
         dist = scene.scan_distance * (1 + 0.14 * np.cos(2 * az) + rng.normal(0, 0.05))
-        eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)])
+        eye = target + dist * np.array(
+            [np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)]
+        )
         aim = target + rng.normal(0, 0.025, 3) * np.array([1, 1, 0.6])
         cams.append(look_at(eye, aim, roll_deg=float(rng.normal(0, 4))))
     return cams
@@ -175,7 +179,9 @@ def demo_camera(scene: TaskScene, rng: np.random.Generator) -> np.ndarray:
     elev = np.radians(42 + rng.uniform(-4, 4))
     dist = scene.demo_distance
     target = np.asarray(scene.target) + np.array([0.0, 0.0, -0.02])
-    eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)])
+    eye = target + dist * np.array(
+        [np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)]
+    )
     return look_at(eye, target)
 
 
@@ -191,7 +197,9 @@ def _photo(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
-def _fingertips(scene: TaskScene, t: float, K: np.ndarray, T_cam_world: np.ndarray, w: int, h: int) -> np.ndarray:
+def _fingertips(
+    scene: TaskScene, t: float, K: np.ndarray, T_cam_world: np.ndarray, w: int, h: int
+) -> np.ndarray:
     """``(H, 2, 3)`` thumb and index tips in the world; NaN where both are outside the image."""
     out = np.full((len(scene.grasps), 2, 3), np.nan)
     for k, (spec, hp) in enumerate(zip(scene.hands, scene.hand_poses(t), strict=True)):
@@ -199,13 +207,17 @@ def _fingertips(scene: TaskScene, t: float, K: np.ndarray, T_cam_world: np.ndarr
         world = transform_points(hp.T_world_hand, np.stack([tips["thumb"], tips["index"]]))
         cam = transform_points(T_cam_world, world)
         uv = cam[:, :2] / cam[:, 2:3] * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
-        inside = (cam[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        inside = (
+            (cam[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        )
         if inside.any():
             out[k] = world
     return out
 
 
-def _build(name: str, root: Path, size: SizeSpec, seed: int, params: dict, progress: ProgressFn | None) -> None:
+def _build(
+    name: str, root: Path, size: SizeSpec, seed: int, params: dict, progress: ProgressFn | None
+) -> None:
     started = time.perf_counter()
     rng = np.random.default_rng([seed, EXAMPLES.index(name)])
     scene = BUILDERS[name](rng, size.texture)
@@ -255,7 +267,7 @@ def _build(name: str, root: Path, size: SizeSpec, seed: int, params: dict, progr
 
     # Demo video.
     t0 = time.perf_counter()
-    F = int(round(size.demo_seconds * size.fps))
+    F = round(size.demo_seconds * size.fps)
     K = intrinsics(size.demo_width, size.demo_height, DEMO_FOVY_DEG)
     T_wc = demo_camera(scene, rng)
     T_cw = invert(T_wc)
@@ -263,9 +275,13 @@ def _build(name: str, root: Path, size: SizeSpec, seed: int, params: dict, progr
     renderer.set_camera(T_wc, K)
     times = np.arange(F) / (F - 1)
     T_world_part = np.stack([scene.part_poses(float(t)) for t in times])
-    T_world_hand = np.stack([np.stack([h.T_world_hand for h in scene.hand_poses(float(t))]) for t in times])
+    T_world_hand = np.stack(
+        [np.stack([h.T_world_hand for h in scene.hand_poses(float(t))]) for t in times]
+    )
     closure = np.array([[h.closure for h in scene.hand_poses(float(t))] for t in times])
-    tips = np.stack([_fingertips(scene, float(t), K, T_cw, size.demo_width, size.demo_height) for t in times])
+    tips = np.stack(
+        [_fingertips(scene, float(t), K, T_cw, size.demo_width, size.demo_height) for t in times]
+    )
     mask_frames = np.arange(0, F, size.mask_every)
     demo_masks: list[np.ndarray] = []
 
@@ -274,7 +290,9 @@ def _build(name: str, root: Path, size: SizeSpec, seed: int, params: dict, progr
             renderer.set_state(T_world_part[f], scene.hand_poses(float(t)))
             if f in mask_frames:
                 demo_masks.append(renderer.labels())
-            report(progress, "demo", size.scan_photos + f + 1, total, f"{name}: demo frame {f + 1}/{F}")
+            report(
+                progress, "demo", size.scan_photos + f + 1, total, f"{name}: demo frame {f + 1}/{F}"
+            )
             yield renderer.rgb()
 
     write_video(ws.demo_path(task), frames(), size.fps, size.demo_width, size.demo_height)
@@ -318,7 +336,12 @@ def _build(name: str, root: Path, size: SizeSpec, seed: int, params: dict, progr
     save_json(gt / "scene.json", scene_json)
     save_json(
         gt / "scan_cameras.json",
-        {"width": size.scan_width, "height": size.scan_height, "K": K_scan.tolist(), "images": images},
+        {
+            "width": size.scan_width,
+            "height": size.scan_height,
+            "K": K_scan.tolist(),
+            "images": images,
+        },
     )
     T_cam_part = compose(T_cw[None, None], T_world_part)
     save_npz(
@@ -338,10 +361,15 @@ def _build(name: str, root: Path, size: SizeSpec, seed: int, params: dict, progr
             "closure": closure,
         },
     )
-    save_npz(gt / "demo_masks.npz", {"frames": mask_frames, "masks": np.stack(demo_masks)}, compress=True)
-    save_npz(gt / "scan_masks.npz", {"files": np.array(mask_files), "masks": np.stack(scan_masks)}, compress=True)
+    save_npz(
+        gt / "demo_masks.npz", {"frames": mask_frames, "masks": np.stack(demo_masks)}, compress=True
+    )
+    save_npz(
+        gt / "scan_masks.npz",
+        {"files": np.array(mask_files), "masks": np.stack(scan_masks)},
+        compress=True,
+    )
     timings["total_s"] = time.perf_counter() - started
     # Timings vary run to run; keep them out of the byte-identical ground truth.
     save_json(root / "cache" / "synthetic_timings.json", timings)
     save_json(gt / MARKER, params)
-

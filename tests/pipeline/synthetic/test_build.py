@@ -10,8 +10,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import av
 import cv2
 import numpy as np
-import pytest
 import open3d as o3d
+import pytest
 import trimesh
 
 from pipeline.geometry.poses import as_matrix, compose, invert
@@ -36,11 +36,14 @@ def _raycast_labels(
     for mesh, T in zip(meshes, T_cam_parts, strict=True):
         M = as_matrix(T)
         v = (np.asarray(mesh.vertices) @ M[:3, :3].T + M[:3, 3]).astype(np.float32)
-        scene.add_triangles(v, np.asarray(mesh.faces, np.uint32))
+        scene.add_triangles(
+            o3d.core.Tensor.from_numpy(v),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(mesh.faces, np.uint32)),
+        )
     u, vv = np.meshgrid(np.arange(w), np.arange(h))
     d = np.stack([(u - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
     rays = np.concatenate([np.zeros_like(d), d], -1).astype(np.float32)
-    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
     ids = hit["geometry_ids"].numpy().astype(np.int64)
     return np.where(np.isfinite(hit["t_hit"].numpy()), ids + 1, 0).astype(np.uint8)
 
@@ -58,9 +61,12 @@ def _ious(pred: np.ndarray, rendered: np.ndarray, parts: int, min_pixels: int = 
 
 def _meshes(ws: Workspace) -> dict[str, trimesh.Trimesh]:
     scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
-    return {
-        p["name"]: trimesh.load(ws.ground_truth_dir / p["mesh"], process=False, force="mesh") for p in scene["parts"]
-    }
+    out: dict[str, trimesh.Trimesh] = {}
+    for p in scene["parts"]:
+        mesh = trimesh.load(ws.ground_truth_dir / p["mesh"], process=False, force="mesh")
+        assert isinstance(mesh, trimesh.Trimesh)
+        out[p["name"]] = mesh
+    return out
 
 
 def test_layout_and_task(mug: Workspace) -> None:
@@ -68,7 +74,14 @@ def test_layout_and_task(mug: Workspace) -> None:
     assert task.name == "mug_coffee_maker" and not task.bimanual
     assert "mug" in task.instruction and "mug" in task.plan.placements
     gt = mug.ground_truth_dir
-    for f in ("scene.json", "scan_cameras.json", "demo.npz", "demo_masks.npz", "meshes/mug.obj", "meshes/mug.png"):
+    for f in (
+        "scene.json",
+        "scan_cameras.json",
+        "demo.npz",
+        "demo_masks.npz",
+        "meshes/mug.obj",
+        "meshes/mug.png",
+    ):
         assert (gt / f).is_file(), f
     scene = json.loads((gt / "scene.json").read_text())
     assert [p["name"] for p in scene["parts"]] == ["mug", "coffee_maker"]
@@ -110,10 +123,18 @@ def test_demo_poses_project_onto_rendered_masks(mug: Workspace) -> None:
     meshes = _meshes(mug)
     names = [str(n) for n in demo["part_names"]]
     T_cw = invert(demo["T_world_cam"])
-    np.testing.assert_allclose(compose(T_cw[None, None], demo["T_world_part"]), demo["T_cam_part"], atol=1e-9)
+    np.testing.assert_allclose(
+        compose(T_cw[None, None], demo["T_world_part"]), demo["T_cam_part"], atol=1e-9
+    )
     ious = []
     for frame, rendered in zip(masks["frames"], masks["masks"], strict=True):
-        pred = _raycast_labels([meshes[n] for n in names], demo["T_cam_part"][frame], demo["K"], int(demo["width"]), int(demo["height"]))
+        pred = _raycast_labels(
+            [meshes[n] for n in names],
+            demo["T_cam_part"][frame],
+            demo["K"],
+            int(demo["width"]),
+            int(demo["height"]),
+        )
         ious += _ious(pred, rendered, len(names))
     assert len(ious) >= 10
     assert min(ious) >= 0.95, ious
@@ -130,14 +151,26 @@ def test_scan_poses_project_onto_rendered_masks(mug: Workspace) -> None:
     for f, rendered in zip(masks["files"], masks["masks"], strict=True):
         T_cw = invert(by_file[str(f)])
         T_cp = np.stack([compose(T_cw, np.asarray(p["T_world_part_scan"])) for p in scene["parts"]])
-        pred = _raycast_labels([meshes[p["name"]] for p in scene["parts"]], T_cp, np.asarray(cams["K"]), cams["width"], cams["height"])
+        pred = _raycast_labels(
+            [meshes[p["name"]] for p in scene["parts"]],
+            T_cp,
+            np.asarray(cams["K"]),
+            cams["width"],
+            cams["height"],
+        )
         ious += _ious(pred, rendered, len(scene["parts"]))
     assert len(ious) >= 5
     assert min(ious) >= 0.95, ious
 
 
 def test_examples_are_named() -> None:
-    assert EXAMPLES == ("pick_toy", "mug_coffee_maker", "open_drawer", "turn_faucet", "lift_box_bimanual")
+    assert EXAMPLES == (
+        "pick_toy",
+        "mug_coffee_maker",
+        "open_drawer",
+        "turn_faucet",
+        "lift_box_bimanual",
+    )
 
 
 def test_cached_build_returns_at_once(mug: Workspace) -> None:
@@ -184,7 +217,13 @@ def test_every_example_is_self_consistent(name: str) -> None:
     assert ws.load().bimanual == (name == "lift_box_bimanual") == (len(demo["hand_names"]) == 2)
     ious = []
     for frame, rendered in zip(masks["frames"], masks["masks"], strict=True):
-        pred = _raycast_labels([meshes[n] for n in names], demo["T_cam_part"][frame], demo["K"], int(demo["width"]), int(demo["height"]))
+        pred = _raycast_labels(
+            [meshes[n] for n in names],
+            demo["T_cam_part"][frame],
+            demo["K"],
+            int(demo["width"]),
+            int(demo["height"]),
+        )
         ious += _ious(pred, rendered, len(names))
     assert min(ious) >= 0.95, ious
     # The grasped part moves between grasp and release and nowhere else.
@@ -195,4 +234,7 @@ def test_every_example_is_self_consistent(name: str) -> None:
         assert np.allclose(track[: g - 1], track[0]) and np.allclose(track[r + 1 :], track[-1])
         assert np.linalg.norm(track[-1] - track[0]) > 0.03 or scene["joints"]
     for j in scene["joints"]:
-        assert j["type"] in ("prismatic", "revolute") and abs(np.linalg.norm(j["axis_world"]) - 1) < 1e-9
+        assert (
+            j["type"] in ("prismatic", "revolute")
+            and abs(np.linalg.norm(j["axis_world"]) - 1) < 1e-9
+        )
