@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import poses
-from ..plan.robots import robot_from_settings
 from ..task.sections import RobotSettings
 from .scene import Pose7, look_at
 
@@ -54,6 +53,8 @@ def robot_visual(settings: RobotSettings, root: Path | None = None) -> RobotVisu
     Raises:
         R2R2RError: for an unknown robot or a model that cannot be loaded.
     """
+    from ..plan.robots import robot_from_settings  # the planner (mink, ...) loads only when asked
+
     spec = robot_from_settings(settings, root)
     return RobotVisual(
         name=spec.name,

@@ -28,7 +28,14 @@ from .randomise import (
 from .scene import SceneConfig, build_scene
 from .trajectory import Trajectory
 
-__all__ = ["PRESETS", "EpisodeRenderer", "Preset", "RenderCancelled", "RendererConfig"]
+__all__ = [
+    "PRESETS",
+    "EpisodeRenderer",
+    "Preset",
+    "RenderCancelled",
+    "RendererConfig",
+    "grasped_parts",
+]
 
 
 class RenderCancelled(Exception):
@@ -199,6 +206,7 @@ class EpisodeRenderer:
             fps=traj.fps,
             task=self.config.instruction,
             phase=traj.phase.astype(np.uint8),
+            grasped=grasped_parts(traj),
         )
 
     def _eef_offsets(self, traj: Trajectory) -> np.ndarray:
@@ -213,3 +221,29 @@ class EpisodeRenderer:
                 for e, body in enumerate(sc.ee_body_ids)
             ]
         )
+
+
+def grasped_parts(
+    traj: Trajectory, *, tol_m: float = 2e-3, min_motion_m: float = 0.01
+) -> tuple[str | None, ...]:
+    """The part each end-effector carries during transport (phase 2), or None.
+
+    A carried part keeps its pose relative to the end-effector (within ``tol_m``) while
+    it moves by at least ``min_motion_m`` in the world.
+    """
+    moving = traj.phase == 2
+    if moving.sum() < 2 or not traj.part_ids:
+        return tuple(None for _ in range(traj.T_world_eef.shape[1]))
+    out: list[str | None] = []
+    for e in range(traj.T_world_eef.shape[1]):
+        best, best_err = None, tol_m
+        for k, pid in enumerate(traj.part_ids):
+            path = traj.T_world_part[moving, k]
+            if np.linalg.norm(path[-1, 4:] - path[0, 4:]) < min_motion_m:
+                continue
+            rel = poses.compose(poses.invert(traj.T_world_eef[moving, e]), path)[:, 4:]
+            err = float(np.linalg.norm(rel - rel[0], axis=1).max())
+            if err < best_err:
+                best, best_err = pid, err
+        out.append(best)
+    return tuple(out)

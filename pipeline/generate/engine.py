@@ -1,0 +1,423 @@
+"""The generation engine: episodes split into shards, rendered by workers, written in order.
+
+Workers are local processes (``multiprocessing`` spawn context, one renderer each) or Ray
+tasks (``ray="auto"`` or a cluster address); either way a worker keeps its renderer
+between shards, and returns rendered episodes (uint8 frames) to this process, which
+writes them through the sink in episode order. An episode's content depends only on
+its seed, so it is the same whichever worker renders it and however many there are.
+
+Progress (episodes done, demos per minute, ETA) goes to a :data:`ProgressFn`; a
+``threading.Event`` cancels cleanly: workers stop at the next frame, nothing half-done is
+written, and every episode already written stays.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import math
+import multiprocessing as mp
+import os
+import pickle
+import resource
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from ..errors import R2R2RError
+from ..export import RenderedEpisode
+from ..progress import ProgressFn, report
+from ..render import EpisodeRenderer, RenderCancelled, RendererConfig, load_plan
+
+STAGE = "generate"
+
+
+class EpisodeSink(Protocol):
+    """Where finished episodes go (``pipeline.export.DatasetWriter`` is one)."""
+
+    def done_episodes(self) -> set[int]: ...
+
+    def write_episode(self, ep: RenderedEpisode) -> None: ...
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to render: the plan's index, its seed and its plan file."""
+
+    index: int
+    seed: int
+    plan: str
+
+
+@dataclass(frozen=True)
+class ShardResult:
+    """What a worker sends back for one shard.
+
+    Attributes:
+        episodes: The rendered episodes, in shard order.
+        render_seconds: Wall time the worker spent on the shard (loading plans, rendering).
+        setup_seconds: Time spent building the scene and renderer (0 when reused).
+        peak_rss_bytes: The worker process's peak resident memory so far.
+        pid: The worker's process id.
+    """
+
+    episodes: tuple[RenderedEpisode, ...]
+    render_seconds: float
+    setup_seconds: float
+    peak_rss_bytes: int
+    pid: int
+
+
+@dataclass(frozen=True)
+class EngineResult:
+    """Summary of one engine run.
+
+    Attributes:
+        written: Episode indices written in this run, in order.
+        skipped: Indices the sink already had (kept from an earlier run).
+        cancelled: True when the cancel event stopped the run early.
+        seconds: Wall time of the run.
+        render_seconds: Worker time summed over shards (excluding scene set-up).
+        setup_seconds: Worker scene set-up time summed over workers.
+        write_seconds: Time this process spent inside ``sink.write_episode``.
+        frames: Frames written.
+        peak_rss_bytes: Highest peak resident memory of any worker.
+        workers: Worker processes that rendered at least one shard.
+    """
+
+    written: tuple[int, ...]
+    skipped: tuple[int, ...]
+    cancelled: bool
+    seconds: float
+    render_seconds: float
+    setup_seconds: float
+    write_seconds: float
+    frames: int
+    peak_rss_bytes: int
+    workers: int
+
+    @property
+    def demos_per_minute(self) -> float:
+        """Episodes written per minute of wall time."""
+        return 60.0 * len(self.written) / self.seconds if self.seconds > 0 else 0.0
+
+
+# --------------------------------------------------------------------------- worker side
+
+_RENDERER: tuple[str, EpisodeRenderer] | None = None
+_CANCEL: Any = None
+
+
+def _config_key(config: RendererConfig) -> str:
+    return hashlib.sha256(pickle.dumps(config)).hexdigest()
+
+
+def _init_worker(cancel_event: Any, lp_threads: int | None) -> None:
+    """Process-pool initializer: the shared cancel flag and the rasteriser's thread count."""
+    global _CANCEL
+    _CANCEL = cancel_event
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    if lp_threads is not None:
+        os.environ.setdefault("LP_NUM_THREADS", str(lp_threads))
+
+
+def _renderer_for(config: RendererConfig) -> tuple[EpisodeRenderer, float]:
+    global _RENDERER
+    key = _config_key(config)
+    if _RENDERER is not None and _RENDERER[0] == key:
+        return _RENDERER[1], 0.0
+    start = time.perf_counter()
+    if _RENDERER is not None:
+        _RENDERER[1].close()
+        _RENDERER = None
+    renderer = EpisodeRenderer(config)
+    _RENDERER = (key, renderer)
+    return renderer, time.perf_counter() - start
+
+
+def render_shard(
+    config: RendererConfig, jobs: Sequence[EpisodeJob], cancel: Callable[[], bool] | None = None
+) -> ShardResult:
+    """Render a shard of episodes in this process (the worker's entry point).
+
+    Raises:
+        RenderCancelled: when ``cancel`` (or the pool's shared cancel flag) says stop.
+    """
+    if cancel is None and _CANCEL is not None:
+        cancel = _CANCEL.is_set
+    renderer, setup = _renderer_for(config)
+    start = time.perf_counter()
+    episodes = tuple(
+        renderer.render(load_plan(Path(job.plan)), seed=job.seed, cancel=cancel) for job in jobs
+    )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return ShardResult(episodes, time.perf_counter() - start, setup, int(peak), os.getpid())
+
+
+def _ray_render_shard(config: RendererConfig, jobs: Sequence[EpisodeJob]) -> ShardResult:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return render_shard(config, jobs)
+
+
+# --------------------------------------------------------------------------- parent side
+
+
+def shard_jobs(
+    jobs: Sequence[EpisodeJob], workers: int, shard_size: int | None = None
+) -> list[list[EpisodeJob]]:
+    """Split jobs into contiguous shards: small enough to balance the load and keep memory low."""
+    if shard_size is None:
+        shard_size = max(1, min(4, math.ceil(len(jobs) / max(1, 8 * workers))))
+    return [list(jobs[i : i + shard_size]) for i in range(0, len(jobs), shard_size)]
+
+
+def _format_eta(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "--:--"
+    m, s = divmod(round(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+class _Collector:
+    """Reorders finished shards and writes episodes to the sink in job order."""
+
+    def __init__(
+        self,
+        jobs: Sequence[EpisodeJob],
+        sink: EpisodeSink,
+        progress: ProgressFn | None,
+        already: int,
+        total: int,
+    ) -> None:
+        self.order = [j.index for j in jobs]
+        self.pos = 0
+        self.ready: dict[int, RenderedEpisode] = {}
+        self.sink = sink
+        self.progress = progress
+        self.already = already
+        self.total = total
+        self.written: list[int] = []
+        self.write_seconds = 0.0
+        self.frames = 0
+        self.start = time.perf_counter()
+
+    def add(self, result: ShardResult) -> None:
+        for ep in result.episodes:
+            self.ready[ep.index] = ep
+        while self.pos < len(self.order) and self.order[self.pos] in self.ready:
+            ep = self.ready.pop(self.order[self.pos])
+            t0 = time.perf_counter()
+            self.sink.write_episode(ep)
+            self.write_seconds += time.perf_counter() - t0
+            self.frames += ep.length
+            self.written.append(ep.index)
+            self.pos += 1
+            self.report()
+
+    def report(self, message: str | None = None) -> None:
+        elapsed = time.perf_counter() - self.start
+        n = len(self.written)
+        rate = 60.0 * n / elapsed if elapsed > 0 and n else 0.0
+        left = len(self.order) - n
+        eta = 60.0 * left / rate if rate > 0 else math.inf
+        text = message or f"{rate:.1f} demos/min, ETA {_format_eta(eta)}"
+        report(self.progress, STAGE, self.already + n, self.total, text)
+
+
+@dataclass
+class _Stats:
+    render: float = 0.0
+    setup: float = 0.0
+    peak: int = 0
+
+    def add(self, r: ShardResult, pids: set[int]) -> None:
+        self.render += r.render_seconds
+        self.setup += r.setup_seconds
+        self.peak = max(self.peak, r.peak_rss_bytes)
+        pids.add(r.pid)
+
+
+def run_episodes(
+    config: RendererConfig,
+    jobs: Sequence[EpisodeJob],
+    sink: EpisodeSink,
+    *,
+    workers: int = 1,
+    ray: str | None = None,
+    shard_size: int | None = None,
+    progress: ProgressFn | None = None,
+    cancel: threading.Event | None = None,
+) -> EngineResult:
+    """Render ``jobs`` and write them to ``sink`` in order, skipping those it already has.
+
+    Args:
+        config: The renderer every worker builds (once).
+        jobs: Episodes in the order they are to be written.
+        sink: Receives each finished episode (``done_episodes`` says what to skip).
+        workers: Local worker processes (ignored with ``ray``: Ray schedules the tasks).
+        ray: None for local processes; ``"auto"`` joins a running Ray cluster or starts a
+            local one; else a cluster address.
+        shard_size: Episodes per shard (default: a few per worker, at most 4).
+        progress: Receives ``generate`` progress events (episodes done of all episodes).
+        cancel: Set it to stop; episodes written so far stay, nothing partial is written.
+    """
+    start = time.perf_counter()
+    done = sink.done_episodes()
+    skipped = tuple(j.index for j in jobs if j.index in done)
+    todo = [j for j in jobs if j.index not in done]
+    collector = _Collector(todo, sink, progress, len(skipped), len(jobs))
+    collector.report("starting workers" if todo else "nothing to do")
+    stats, pids = _Stats(), set[int]()
+    cancelled = False
+    if todo:
+        shards = shard_jobs(todo, workers, shard_size)
+        run = _run_ray if ray is not None else _run_local
+        cancelled = run(
+            config, shards, collector, stats, pids, workers=workers, address=ray, cancel=cancel
+        )
+    return EngineResult(
+        written=tuple(collector.written),
+        skipped=skipped,
+        cancelled=cancelled,
+        seconds=time.perf_counter() - start,
+        render_seconds=stats.render,
+        setup_seconds=stats.setup,
+        write_seconds=collector.write_seconds,
+        frames=collector.frames,
+        peak_rss_bytes=stats.peak,
+        workers=len(pids),
+    )
+
+
+def _lp_threads(workers: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
+
+
+def _run_local(
+    config: RendererConfig,
+    shards: list[list[EpisodeJob]],
+    collector: _Collector,
+    stats: _Stats,
+    pids: set[int],
+    *,
+    workers: int,
+    address: str | None,
+    cancel: threading.Event | None,
+) -> bool:
+    """Local worker processes; returns True when cancelled."""
+    del address
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    workers = max(1, min(workers, len(shards)))
+    pool = cf.ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(stop, _lp_threads(workers))
+    )
+    pending: dict[cf.Future[ShardResult], int] = {}
+    finished: dict[int, ShardResult] = {}
+    next_shard = 0
+    next_done = 0
+    cancelled = False
+    try:
+        while next_done < len(shards):
+            if cancel is not None and cancel.is_set():
+                cancelled = True
+                break
+            while next_shard < len(shards) and len(pending) < 2 * workers:
+                pending[pool.submit(render_shard, config, shards[next_shard])] = next_shard
+                next_shard += 1
+            ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+            for fut in ready:
+                k = pending.pop(fut)
+                result = fut.result()
+                stats.add(result, pids)
+                finished[k] = result
+            while next_done in finished:
+                collector.add(finished.pop(next_done))
+                next_done += 1
+    except RenderCancelled:
+        cancelled = True
+    except cf.process.BrokenProcessPool:
+        raise R2R2RError(
+            "a render worker died (out of memory?); lower generate.workers and run again"
+        ) from None
+    finally:
+        stop.set()
+        pool.shutdown(wait=True, cancel_futures=True)
+    if cancelled:
+        collector.report("cancelled")
+    return cancelled
+
+
+def _ray_init(address: str, workers: int) -> None:
+    import ray
+
+    if ray.is_initialized():
+        return
+    env = {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}
+    for key in ("MENAGERIE_ROOT", "LP_NUM_THREADS"):
+        if key in os.environ:
+            env["env_vars"][key] = os.environ[key]
+    try:
+        if address == "auto":
+            try:
+                ray.init(address="auto", runtime_env=env, log_to_driver=False)
+            except ConnectionError:
+                ray.init(num_cpus=max(1, workers), runtime_env=env, log_to_driver=False)
+        else:
+            ray.init(address=address, runtime_env=env, log_to_driver=False)
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        raise R2R2RError(
+            f"cannot reach Ray at '{address}' ({exc}); start the cluster or use --ray auto"
+        ) from None
+
+
+def _run_ray(
+    config: RendererConfig,
+    shards: list[list[EpisodeJob]],
+    collector: _Collector,
+    stats: _Stats,
+    pids: set[int],
+    *,
+    workers: int,
+    address: str | None,
+    cancel: threading.Event | None,
+) -> bool:
+    """Ray tasks (one CPU each); returns True when cancelled."""
+    import ray
+
+    _ray_init(address or "auto", workers)
+    task = ray.remote(num_cpus=1, max_retries=2)(_ray_render_shard)
+    in_flight = max(2, 2 * int(ray.cluster_resources().get("CPU", workers)))
+    config_ref = ray.put(config)
+    pending: dict[Any, int] = {}
+    finished: dict[int, ShardResult] = {}
+    next_shard = next_done = 0
+    cancelled = False
+    try:
+        while next_done < len(shards):
+            if cancel is not None and cancel.is_set():
+                cancelled = True
+                break
+            while next_shard < len(shards) and len(pending) < in_flight:
+                pending[task.remote(config_ref, shards[next_shard])] = next_shard
+                next_shard += 1
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
+            for ref in ready:
+                k = pending.pop(ref)
+                result: ShardResult = ray.get(ref)
+                stats.add(result, pids)
+                finished[k] = result
+            while next_done in finished:
+                collector.add(finished.pop(next_done))
+                next_done += 1
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+    if cancelled:
+        collector.report("cancelled")
+    return cancelled
