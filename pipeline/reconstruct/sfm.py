@@ -1,0 +1,228 @@
+"""Structure from motion with pycolmap on the CPU.
+
+SIFT features, matching (exhaustive for up to ``EXHAUSTIVE_MAX`` images, else
+sequential pairs for a video or sequential plus visual-word retrieval pairs for
+photos), incremental mapping with bundle adjustment.
+
+Measured on a real 20-photo phone capture (CO3D apple, 1280 px): pycolmap's
+defaults register 13/20 because two stretches of the orbit hang on by 18 to 26
+two-view inliers, under the mapper's ``abs_pose_min_num_inliers=30``; 15 with a
+0.1 inlier ratio registers 19/20 at the same accuracy. More features, a larger
+image or guided matching did not help without it (guided matching gets 20/20 at
+three times the matching time). The feature count falls with the image count
+so exhaustive matching stays inside the time budget.
+"""
+
+from __future__ import annotations
+
+import shutil
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pycolmap
+
+from ..errors import R2R2RError
+from .images import ScanImages
+
+EXHAUSTIVE_MAX = 100
+F64 = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SfmResult:
+    """A sparse reconstruction in SfM units (arbitrary scale and frame).
+
+    Attributes:
+        names: Every scan image, in the scan's order.
+        registered: ``(I,)`` bool, whether each image got a pose.
+        K: ``(I, 3, 3)`` pinhole intrinsics in working pixels (NaN when unregistered).
+        dist_k1: ``(I,)`` radial distortion (SIMPLE_RADIAL ``k``).
+        T_cam_sfm: ``(I, 4, 4)`` world-to-camera (OpenCV) in SfM units (NaN when unregistered).
+        xyz: ``(N, 3)`` sparse points.
+        rgb: ``(N, 3)`` uint8 colours.
+        descriptors: ``(N, 128)`` uint8 mean SIFT descriptor of each point's observations.
+        track_length: ``(N,)`` observations per point.
+        mean_reprojection_px: Mean reprojection error.
+        models: Number of separate models pycolmap made.
+        features_per_image: SIFT features asked for per image.
+    """
+
+    names: tuple[str, ...]
+    registered: npt.NDArray[np.bool_]
+    K: F64
+    dist_k1: F64
+    T_cam_sfm: F64
+    xyz: F64
+    rgb: npt.NDArray[np.uint8]
+    descriptors: npt.NDArray[np.uint8]
+    track_length: npt.NDArray[np.int64]
+    mean_reprojection_px: float
+    models: int
+    features_per_image: int
+
+
+def features_for(n_images: int) -> int:
+    """SIFT features per image: exhaustive matching costs ``n^2 * f^2``, so fewer for more images."""
+    if n_images <= 30:
+        return 4096
+    if n_images <= EXHAUSTIVE_MAX:
+        return 2048
+    return 3072
+
+
+def _retrieval_pairs(db: pycolmap.Database, ids: list[int], k: int = 20) -> list[tuple[int, int]]:
+    """Image pairs by visual words (k-means of a descriptor sample, tf-idf cosine), top ``k`` each."""
+    from scipy.cluster.vq import kmeans2
+
+    rng = np.random.default_rng(0)
+    descs = [np.asarray(db.read_descriptors(i).data, np.float32) for i in ids]
+    sample = np.concatenate([d[rng.choice(len(d), min(len(d), 200), replace=False)] for d in descs if len(d)])
+    words, _ = kmeans2(sample, 512, seed=0, minit="++", iter=10)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(words)
+    hist = np.zeros((len(ids), len(words)))
+    for i, d in enumerate(descs):
+        if len(d):
+            _, w = tree.query(d[:: max(1, len(d) // 1000)])
+            np.add.at(hist[i], w, 1.0)
+    idf = np.log(len(ids) / (1.0 + (hist > 0).sum(0)))
+    v = hist * idf
+    v /= np.linalg.norm(v, axis=1, keepdims=True) + 1e-12
+    sim = v @ v.T
+    np.fill_diagonal(sim, -1)
+    pairs = set()
+    for i in range(len(ids)):
+        for j in np.argsort(-sim[i])[:k]:
+            pairs.add((min(i, int(j)), max(i, int(j))))
+        for j in range(i + 1, min(len(ids), i + 6)):
+            pairs.add((i, j))
+    return sorted(pairs)
+
+
+def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = None) -> SfmResult:
+    """Reconstruct cameras and sparse points from the working images.
+
+    Raises:
+        R2R2RError: when no model could be built or fewer than half the images registered.
+    """
+    work.mkdir(parents=True, exist_ok=True)
+    db_path = work / "database.db"
+    db_path.unlink(missing_ok=True)
+    n = len(scan.names)
+    nfeat = features_for(n)
+    extract = pycolmap.FeatureExtractionOptions()
+    extract.num_threads = -1
+    extract.max_image_size = max(scan.width, scan.height)
+    extract.sift.max_num_features = nfeat
+    # Low-contrast detections still match well; they double the features on smooth surfaces.
+    extract.sift.peak_threshold = 0.002
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "SIMPLE_RADIAL"
+    if scan.focal_px is not None:
+        reader.camera_params = f"{scan.focal_px},{scan.width / 2},{scan.height / 2},0"
+    pycolmap.extract_features(
+        db_path,
+        scan.folder,
+        image_names=list(scan.names),
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extract,
+        device=pycolmap.Device.cpu,
+    )
+    if cancel is not None and cancel.is_set():
+        raise R2R2RError("reconstruction cancelled")
+    match = pycolmap.FeatureMatchingOptions()
+    match.num_threads = -1
+    if n <= EXHAUSTIVE_MAX:
+        pycolmap.match_exhaustive(db_path, matching_options=match, device=pycolmap.Device.cpu)
+    elif scan.video:
+        seq = pycolmap.SequentialPairingOptions()
+        seq.overlap = 15
+        seq.quadratic_overlap = True
+        pycolmap.match_sequential(db_path, matching_options=match, pairing_options=seq, device=pycolmap.Device.cpu)
+    else:
+        with pycolmap.Database.open(db_path) as db:
+            images = {im.image_id: im.name for im in db.read_all_images()}
+            ids = sorted(images)
+            pairs = _retrieval_pairs(db, ids)
+        pair_file = work / "pairs.txt"
+        pair_file.write_text("".join(f"{images[ids[a]]} {images[ids[b]]}\n" for a, b in pairs))
+        imported = pycolmap.ImportedPairingOptions()
+        imported.match_list_path = str(pair_file)
+        pycolmap.match_image_pairs(db_path, matching_options=match, pairing_options=imported, device=pycolmap.Device.cpu)
+    if cancel is not None and cancel.is_set():
+        raise R2R2RError("reconstruction cancelled")
+
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = -1
+    options.random_seed = 0
+    options.min_model_size = 3
+    options.mapper.abs_pose_min_num_inliers = 15
+    options.mapper.abs_pose_min_inlier_ratio = 0.1
+    if scan.focal_px is not None:
+        options.ba_refine_focal_length = True
+    out = work / "sparse"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    models = pycolmap.incremental_mapping(db_path, scan.folder, out, options)
+    if not models:
+        raise R2R2RError(
+            "structure from motion found no two photos that overlap enough; "
+            "take photos with more overlap (about 15 degrees apart) around textured objects"
+        )
+    rec = max(models.values(), key=lambda r: r.num_reg_images())
+    by_name = {im.name: im for im in rec.images.values() if im.has_pose}
+    missing = [name for name in scan.names if name not in by_name]
+    if len(by_name) < n / 2:
+        shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        raise R2R2RError(
+            f"only {len(by_name)} of {n} scan images could be registered (missing {shown}); "
+            "retake the scan with more overlap between neighbouring photos"
+        )
+
+    K = np.full((n, 3, 3), np.nan)
+    k1 = np.zeros(n)
+    T = np.full((n, 4, 4), np.nan)
+    for i, name in enumerate(scan.names):
+        im = by_name.get(name)
+        if im is None:
+            continue
+        cam = rec.cameras[im.camera_id]
+        K[i] = cam.calibration_matrix()
+        k1[i] = float(cam.params[3]) if len(cam.params) > 3 else 0.0
+        T[i] = np.eye(4)
+        T[i, :3] = im.cam_from_world().matrix()
+
+    with pycolmap.Database.open(db_path) as db:
+        desc_of = {im.image_id: np.asarray(db.read_descriptors(im.image_id).data) for im in rec.images.values() if im.has_pose}
+    ids = list(rec.points3D.keys())
+    xyz = np.zeros((len(ids), 3))
+    rgb = np.zeros((len(ids), 3), np.uint8)
+    desc = np.zeros((len(ids), 128), np.float64)
+    length = np.zeros(len(ids), np.int64)
+    for j, pid in enumerate(ids):
+        p = rec.points3D[pid]
+        xyz[j] = p.xyz
+        rgb[j] = p.color
+        for el in p.track.elements:
+            desc[j] += desc_of[el.image_id][el.point2D_idx]
+            length[j] += 1
+    desc /= np.maximum(length, 1)[:, None]
+    return SfmResult(
+        names=scan.names,
+        registered=np.array([name in by_name for name in scan.names]),
+        K=K,
+        dist_k1=k1,
+        T_cam_sfm=T,
+        xyz=xyz,
+        rgb=rgb,
+        descriptors=np.clip(np.round(desc), 0, 255).astype(np.uint8),
+        track_length=length,
+        mean_reprojection_px=float(rec.compute_mean_reprojection_error()),
+        models=len(models),
+        features_per_image=nfeat,
+    )
