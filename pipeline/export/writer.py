@@ -42,6 +42,7 @@ from .action import (
 )
 from .episode import DatasetSpec, RenderedEpisode
 from .kinematics import joint_limits_from_mjcf
+from .physics import PhysicsResult
 
 if TYPE_CHECKING:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -321,8 +322,11 @@ class DatasetWriter:
             self._ds = cls.resume(repo_id, root=self.root, **kwargs)
         return self._ds
 
-    def write_episode(self, ep: RenderedEpisode) -> None:
+    def write_episode(self, ep: RenderedEpisode, *, physics: PhysicsResult | None = None) -> None:
         """Append one episode (all its frames) to the dataset.
+
+        ``physics`` (from :func:`pipeline.export.physics.check_rendered_episode`) is kept in
+        the episode's record.
 
         Raises:
             ValueError: when the episode does not fit the spec or is already written.
@@ -346,7 +350,10 @@ class DatasetWriter:
         except BaseException:
             self._abandon_session()
             raise
-        self._records.append(self._record_of(ep, len(self._records)))
+        record = self._record_of(ep, len(self._records))
+        if physics is not None:
+            record.physics = physics.to_json()
+        self._records.append(record)
         self._done.add(ep.index)
         self._episodes += 1
         self._frames += ep.length

@@ -192,12 +192,12 @@ def episode_arrays(seed: int) -> dict[str, np.ndarray]:
     down = np.array([0.0, 1.0, 0.0, 0.0])  # TCP z pointing into the table
     qpos, gripper, phase = _ik_trajectory(wps, down)
     tcp = _fk_tcp(qpos)
-    t_grasp = int(np.argmax(phase == 2))
+    t_grasp = int(np.argmax(phase == 2)) - 1  # last frame of the close: TCP still at the cube
     t_release = len(phase) - int(np.argmax((phase == 2)[::-1]))  # first frame after transport
     cube0 = np.concatenate([[1.0, 0.0, 0.0, 0.0], start])
     T_tcp_cube = compose(invert(tcp[t_grasp]), cube0)
     part = np.repeat(cube0[None], len(qpos), axis=0)
-    part[t_grasp:t_release] = compose(tcp[t_grasp:t_release], T_tcp_cube[None])
+    part[t_grasp + 1 : t_release] = compose(tcp[t_grasp + 1 : t_release], T_tcp_cube[None])
     part[t_release:] = part[t_release - 1]
     return {
         "qpos": qpos.astype(np.float32),
