@@ -39,7 +39,8 @@ def main() -> None:
         photos = len(list(ws.scan_path().glob("*.jpg")))
         print(
             f"{name:18s} {args.size:5s} {wall:6.1f} s this call "
-            f"(build: scan {timings['scan_s']:.1f} s, demo {timings['demo_s']:.1f} s, total {timings['total_s']:.1f} s; "
+            f"(build: scan {timings['scan_s']:.1f} s, demo {timings['demo_s']:.1f} s, total {timings['total_s']:.1f} s, "
+            f"cpu {timings.get('cpu_s', float('nan')):.1f} s; "
             f"{photos} photos) -> {ws.root}"
         )
 

@@ -115,5 +115,11 @@ def capsule_pose(cap: Capsule) -> tuple[np.ndarray, np.ndarray, float]:
     """MuJoCo geom ``pos``, ``quat`` (wxyz, local z along the capsule) and half-length."""
     d = cap.to_xyz - cap.from_xyz
     length = float(np.linalg.norm(d))
-    R = Rotation.align_vectors([d / length], [[0.0, 0.0, 1.0]])[0]
-    return (cap.from_xyz + cap.to_xyz) / 2, R.as_quat(scalar_first=True), length / 2
+    d = d / length
+    # Shortest-arc rotation taking +z to d (half-turn about x when d is -z).
+    q = (
+        np.array([1.0 + d[2], -d[1], d[0], 0.0])
+        if d[2] > -1 + 1e-9
+        else np.array([0.0, 1.0, 0.0, 0.0])
+    )
+    return (cap.from_xyz + cap.to_xyz) / 2, q / np.linalg.norm(q), length / 2

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -104,36 +105,42 @@ class TaskScene:
         out[self.part_names.index(self.moved_part)] = self.moved(self.carry_fraction(t))
         return out
 
+    @cached_property
+    def _hand_keyframes(self) -> list[tuple[FloatArray, ...]]:
+        """Per grasp: ``T_part_hand`` and the palm poses the timeline blends between."""
+        start, end = self.moved(0.0), self.moved(1.0)
+        out = []
+        for g in self.grasps:
+            T_ph = g.T_part_hand()
+            G0, G1 = compose(start, T_ph), compose(end, T_ph)
+            back0 = pose(G0[:4], G0[4:] - 0.07 * _z_axis(G0) + np.array([0, 0, 0.04]))
+            back1 = pose(G1[:4], G1[4:] - 0.07 * _z_axis(G1) + np.array([0, 0, 0.05]))
+            # Out of reach: back along the forearm, towards the person.
+            away0 = pose(G0[:4], G0[4:] - 0.42 * _x_axis(G0) + np.array([0, 0, 0.12]))
+            away1 = pose(G1[:4], G1[4:] - 0.45 * _x_axis(G1) + np.array([0, 0, 0.15]))
+            out.append((T_ph, G0, G1, back0, back1, away0, away1))
+        return out
+
     def hand_poses(self, t: float) -> list[HandPose]:
         """Every hand's palm pose and closure at demo time ``t``."""
         out = []
-        carried = self.moved(self.carry_fraction(t))
-        start = self.moved(0.0)
-        end = self.moved(1.0)
-        for g in self.grasps:
-            T_ph = g.T_part_hand()
-            G0 = compose(start, T_ph)
-            G1 = compose(end, T_ph)
-            back = pose(G0[:4], G0[4:] - 0.07 * _z_axis(G0) + np.array([0, 0, 0.04]))
-            back1 = pose(G1[:4], G1[4:] - 0.07 * _z_axis(G1) + np.array([0, 0, 0.05]))
-            # Out of reach: back along the forearm, towards the person.
-            A0 = pose(G0[:4], G0[4:] - 0.42 * _x_axis(G0) + np.array([0, 0, 0.12]))
-            A1 = pose(G1[:4], G1[4:] - 0.45 * _x_axis(G1) + np.array([0, 0, 0.15]))
+        carried = self.moved(self.carry_fraction(t)) if T_CARRY[0] <= t < T_OPEN[0] else None
+        for T_ph, G0, G1, back0, back1, away0, away1 in self._hand_keyframes:
             closure = 0.0
             if t < T_REACH[0]:
-                T = blend(A0, back, phase(t, *T_APPROACH), lift=0.03)
+                T = blend(away0, back0, phase(t, *T_APPROACH), lift=0.03)
             elif t < T_CLOSE[0]:
-                T = blend(back, G0, phase(t, *T_REACH))
+                T = blend(back0, G0, phase(t, *T_REACH))
             elif t < T_CARRY[0]:
                 T, closure = G0, phase(t, *T_CLOSE)
-            elif t < T_OPEN[0]:
+            elif carried is not None:
                 T, closure = compose(carried, T_ph), 1.0
             elif t < T_BACK[0]:
                 T, closure = G1, 1.0 - phase(t, *T_OPEN)
             elif t < T_LEAVE[0]:
                 T = blend(G1, back1, phase(t, *T_BACK))
             else:
-                T = blend(back1, A1, phase(t, *T_LEAVE), lift=0.02)
+                T = blend(back1, away1, phase(t, *T_LEAVE), lift=0.02)
             out.append(HandPose(T, closure))
         return out
 

@@ -28,7 +28,7 @@ from ..geometry.poses import compose, invert, transform_points
 from ..progress import ProgressFn, report
 from ..task import Task, Workspace
 from ..task.sections.plan import Placement, PlanSettings
-from ._hand import hand_capsules
+from ._hand import HandPose, hand_capsules
 from ._io import save_jpeg, save_json, save_npz, write_video
 from ._motion import look_at
 from ._scene import Environment, SceneRenderer, intrinsics
@@ -198,11 +198,11 @@ def _photo(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def _fingertips(
-    scene: TaskScene, t: float, K: np.ndarray, T_cam_world: np.ndarray, w: int, h: int
+    scene: TaskScene, hands: list[HandPose], K: np.ndarray, T_cam_world: np.ndarray, w: int, h: int
 ) -> np.ndarray:
     """``(H, 2, 3)`` thumb and index tips in the world; NaN where both are outside the image."""
     out = np.full((len(scene.grasps), 2, 3), np.nan)
-    for k, (spec, hp) in enumerate(zip(scene.hands, scene.hand_poses(t), strict=True)):
+    for k, (spec, hp) in enumerate(zip(scene.hands, hands, strict=True)):
         _, tips = hand_capsules(hp.closure, spec.curl, left=spec.name == "left")
         world = transform_points(hp.T_world_hand, np.stack([tips["thumb"], tips["index"]]))
         cam = transform_points(T_cam_world, world)
@@ -218,7 +218,7 @@ def _fingertips(
 def _build(
     name: str, root: Path, size: SizeSpec, seed: int, params: dict, progress: ProgressFn | None
 ) -> None:
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     rng = np.random.default_rng([seed, EXAMPLES.index(name)])
     scene = BUILDERS[name](rng, size.texture)
     env = _environment(rng, size)
@@ -275,19 +275,18 @@ def _build(
     renderer.set_camera(T_wc, K)
     times = np.arange(F) / (F - 1)
     T_world_part = np.stack([scene.part_poses(float(t)) for t in times])
-    T_world_hand = np.stack(
-        [np.stack([h.T_world_hand for h in scene.hand_poses(float(t))]) for t in times]
-    )
-    closure = np.array([[h.closure for h in scene.hand_poses(float(t))] for t in times])
+    hands = [scene.hand_poses(float(t)) for t in times]
+    T_world_hand = np.stack([np.stack([h.T_world_hand for h in hs]) for hs in hands])
+    closure = np.array([[h.closure for h in hs] for hs in hands])
     tips = np.stack(
-        [_fingertips(scene, float(t), K, T_cw, size.demo_width, size.demo_height) for t in times]
+        [_fingertips(scene, hs, K, T_cw, size.demo_width, size.demo_height) for hs in hands]
     )
     mask_frames = np.arange(0, F, size.mask_every)
     demo_masks: list[np.ndarray] = []
 
     def frames() -> Iterator[np.ndarray]:
-        for f, t in enumerate(times):
-            renderer.set_state(T_world_part[f], scene.hand_poses(float(t)))
+        for f in range(F):
+            renderer.set_state(T_world_part[f], hands[f])
             if f in mask_frames:
                 demo_masks.append(renderer.labels())
             report(
@@ -370,6 +369,7 @@ def _build(
         compress=True,
     )
     timings["total_s"] = time.perf_counter() - started
+    timings["cpu_s"] = time.process_time() - cpu_started  # all threads, llvmpipe's included
     # Timings vary run to run; keep them out of the byte-identical ground truth.
     save_json(root / "cache" / "synthetic_timings.json", timings)
     save_json(gt / MARKER, params)
