@@ -51,9 +51,11 @@ def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nd
 
 
 def _assets(ws: Workspace) -> str:
-    if importlib.util.find_spec("pipeline.reconstruct") is not None:
-        from pipeline.reconstruct import run_reconstruct  # pyright: ignore[reportMissingImports]
-
+    try:
+        run_reconstruct = importlib.import_module("pipeline.reconstruct").run_reconstruct
+    except (ImportError, AttributeError):
+        run_reconstruct = None
+    if run_reconstruct is not None:
         run_reconstruct(ws)
         return "pipeline.reconstruct"
     from tests.pipeline.track.gt_assets import build_gt_assets

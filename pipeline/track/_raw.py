@@ -20,13 +20,30 @@ import numpy.typing as npt
 from ..errors import R2R2RError
 from ..progress import ProgressFn, report
 from ._assets import SceneModel
+from .camera import calibrate
 from .follow import Tracker, TrackerSettings
 from .hands import HandDetection, HandDetector
-from .initialise import PoseFit
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-3"
+RAW_VERSION = "track-raw-4"
+CALIBRATION_FRAMES = 8
+
+
+def _sample_frames(info: VideoInfo, n: int) -> list[npt.NDArray[np.uint8]]:
+    """``n`` grey frames spread evenly over the video (one decoding pass)."""
+    grays = (
+        [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in iter_frames(info)] if info.frames <= 0 else []
+    )
+    if grays:
+        idx = np.linspace(0, len(grays) - 1, min(n, len(grays))).round().astype(int)
+        return [grays[i] for i in idx]
+    want = set(np.linspace(0, info.frames - 1, min(n, info.frames)).round().astype(int).tolist())
+    out = []
+    for f, bgr in enumerate(iter_frames(info)):
+        if f in want:
+            out.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY))
+    return out
 
 
 @dataclass(frozen=True)
@@ -38,13 +55,17 @@ class RawTrack:
         measured: ``(F, P)`` where a pose was measured.
         inliers: ``(F, P)`` PnP inliers.
         error_px: ``(F, P)`` mean reprojection error (inf where none).
-        table: ``(T, 4, 4)`` table PnP fits (``T_cam_world``) and ``table_inliers (T,)``.
+        K: ``(3, 3)`` the intrinsics tracking used (see :func:`.camera.calibrate`), ``K_source``.
+        table: ``(T, 4, 4)`` with T = 0 or 1: the table's ``T_cam_world``, ``table_inliers (T,)``.
         hand_frames: ``(D,)`` frame of each hand detection, ``hand_right (D,)`` its side,
             ``hand_score (D,)``, ``hand_xy (D, 21, 2)``, ``hand_metric (D, 21, 3)``.
         hands_every: Hand detection ran on every n-th frame.
         seconds: Wall time of the pass; ``hand_seconds`` of it spent in MediaPipe.
     """
 
+    K: F64
+    K_source: str
+    calibration_warning: str
     T_cam_part: F64
     measured: npt.NDArray[np.bool_]
     inliers: F64
@@ -99,6 +120,8 @@ class RawTrack:
         except (FileNotFoundError, KeyError, ValueError, OSError):
             return None
         fields["hands_every"] = int(fields["hands_every"])
+        fields["K_source"] = str(fields["K_source"])
+        fields["calibration_warning"] = str(fields["calibration_warning"])
         fields["seconds"] = float(fields["seconds"])
         fields["hand_seconds"] = float(fields["hand_seconds"])
         return RawTrack(**fields)
@@ -123,6 +146,7 @@ def raw_pass(
     *,
     hands_every: int,
     max_hands: int,
+    fit_focal: bool = True,
     settings: TrackerSettings | None = None,
     progress: ProgressFn | None = None,
     cancel: threading.Event | None = None,
@@ -133,6 +157,10 @@ def raw_pass(
         R2R2RError: on a bad video or when cancelled.
     """
     t0 = time.perf_counter()
+    report(progress, "track", 0, max(info.frames, 1), "fitting the demo camera")
+    samples = _sample_frames(info, CALIBRATION_FRAMES)
+    cal = calibrate(samples, scene, K, fit_focal=fit_focal)
+    K = cal.K
     tracker = Tracker(scene, K, settings)
     detector = HandDetector(max_hands=max_hands)
     P = len(scene.parts)
@@ -149,7 +177,7 @@ def raw_pass(
             if cancel is not None and cancel.is_set():
                 raise R2R2RError("track cancelled; earlier track/ outputs are untouched")
             gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-            obs = tracker.step(gray)
+            obs = tracker.step(gray, bgr)
             row = np.tile(np.eye(4), (P, 1, 1))
             for i, o in obs.items():
                 if o.T_cam_part is not None:
@@ -170,14 +198,18 @@ def raw_pass(
     # Hand detection steps must cover the last frame for interpolation bookkeeping.
     last_step = ((F - 1) // hands_every) * hands_every
     hand_rows = [(fr, d) for fr, d in hand_rows if fr <= last_step]
-    table: list[PoseFit] = tracker.table
     return RawTrack(
+        K=K,
+        K_source=cal.source,
+        calibration_warning=cal.warning,
         T_cam_part=np.stack(Ts),
         measured=np.array(measured, dtype=bool),
         inliers=np.array(inl),
         error_px=np.array(err),
-        table=np.stack([t.T_cam_part for t in table]) if table else np.zeros((0, 4, 4)),
-        table_inliers=np.array([t.inliers for t in table], dtype=np.float64),
+        table=cal.table[None] if cal.table is not None else np.zeros((0, 4, 4)),
+        table_inliers=np.array(
+            [cal.table_inliers] if cal.table is not None else [], dtype=np.float64
+        ),
         hand_frames=np.array([fr for fr, _ in hand_rows], dtype=np.int64),
         hand_right=np.array([d.hand == "right" for _, d in hand_rows], dtype=bool),
         hand_score=np.array([d.score for _, d in hand_rows], dtype=np.float64),

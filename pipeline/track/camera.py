@@ -13,9 +13,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
+
+from ._assets import SceneModel
+from .initialise import Matcher, detect_features, solve_pose
 
 F64 = npt.NDArray[np.float64]
 
@@ -57,35 +61,212 @@ def _robust_mean(
 
 
 def estimate_camera(
-    table: F64,
-    table_inliers: npt.ArrayLike,
-    static: dict[str, tuple[F64, F64]],
-    first_frame: dict[str, tuple[F64, F64]],
+    table: F64 | None,
+    table_inliers: float,
+    static: dict[str, tuple[F64, F64, float]],
+    first_frame: dict[str, tuple[F64, F64, float]],
 ) -> CameraEstimate:
     """Place the demo camera in the world.
 
+    The table fit and every static part that agrees with it (within 2 degrees and 2 cm: it
+    stands where the scan saw it) are averaged, weighted by their inliers; without a table
+    fit the static parts alone are used, and without those the first frame's poses.
+
     Args:
-        table: ``(T, 4, 4)`` PnP fits of the table/background points (``T_cam_world`` each).
-        table_inliers: ``(T,)`` their inlier counts.
-        static: Parts that never move: name -> (``T_cam_part``, scan ``T_world_part``).
-        first_frame: Every found part: name -> (first ``T_cam_part``, scan ``T_world_part``).
+        table: ``T_cam_world (4, 4)`` from the table/background points (:func:`calibrate`), or None.
+        table_inliers: Its inlier count.
+        static: Parts that never move: name -> (``T_cam_part``, scan ``T_world_part``, weight).
+        first_frame: Every part: name -> (first ``T_cam_part``, scan ``T_world_part``, weight).
     """
-    n = np.asarray(table_inliers, dtype=np.float64)
-    good = np.flatnonzero(n >= MIN_TABLE_INLIERS)
-    if len(good):
-        T_cam_world = _robust_mean(list(table[good]), list(n[good]))
-        return CameraEstimate(np.linalg.inv(T_cam_world), "table", (), "")
-    for source, group in (("static_parts", static), ("first_frame", first_frame)):
-        if not group:
-            continue
-        names = tuple(sorted(group))
-        cands = [T_cp @ np.linalg.inv(T_wp) for T_cp, T_wp in (group[n] for n in names)]
-        T_cam_world = _robust_mean(cands, [1.0] * len(cands))
-        if source == "static_parts":
-            why = f"the table was not recognised; the camera is placed from the static part(s) {', '.join(names)}, assuming they stand where the scan saw them"
-        else:
-            why = "neither the table nor a static part was recognised; the camera is placed assuming the parts start where the scan saw them"
-        return CameraEstimate(np.linalg.inv(T_cam_world), source, names, why)
-    return CameraEstimate(
-        np.eye(4), "first_frame", (), "no pose to place the camera from; using the identity"
+    cands: list[F64] = []
+    weights: list[float] = []
+    names: list[str] = []
+    if table is not None:
+        cands.append(table)
+        weights.append(float(table_inliers))
+        names.append("")
+    group = static if static else ({} if table is not None else first_frame)
+    for name in sorted(group):
+        T_cp, T_wp, w = group[name]
+        cands.append(T_cp @ np.linalg.inv(T_wp))
+        weights.append(float(w))
+        names.append(name)
+    if not cands:
+        return CameraEstimate(
+            np.eye(4), "first_frame", (), "no pose to place the camera from; using the identity"
+        )
+    ref = 0 if table is not None else int(np.argmax(weights))
+    keep = [k for k in range(len(cands)) if _close(cands[k], cands[ref])]
+    T_cam_world = _robust_mean([cands[k] for k in keep], [weights[k] for k in keep], deg=2.0)
+    used = tuple(names[k] for k in keep if names[k])
+    if table is not None:
+        return CameraEstimate(
+            np.linalg.inv(T_cam_world), "table+static_parts" if used else "table", used, ""
+        )
+    if static:
+        why = (
+            f"the table was not recognised; the camera is placed from the static part(s) {', '.join(used)}, "
+            "assuming they stand where the scan saw them"
+        )
+        return CameraEstimate(np.linalg.inv(T_cam_world), "static_parts", used, why)
+    why = "neither the table nor a static part was recognised; the camera is placed assuming the parts start where the scan saw them"
+    return CameraEstimate(np.linalg.inv(T_cam_world), "first_frame", used, why)
+
+
+def _close(a: F64, b: F64, deg: float = 2.0, metres: float = 0.02) -> bool:
+    ang = np.degrees(
+        (Rotation.from_matrix(a[:3, :3]).inv() * Rotation.from_matrix(b[:3, :3])).magnitude()
     )
+    return bool(
+        ang < deg and np.linalg.norm(np.linalg.inv(a)[:3, 3] - np.linalg.inv(b)[:3, 3]) < metres
+    )
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The demo camera's intrinsics and the table's pose, from a few sampled frames.
+
+    Attributes:
+        K: ``(3, 3)`` intrinsics used for tracking.
+        source: ``"video"`` (focal length fitted on the demo), ``"scan"`` (the scan phone's)
+            or ``"task"`` (``task.track.focal_px``).
+        table: ``T_cam_world (4, 4)`` from the pooled table/background points, or None.
+        table_inliers: Inliers of that fit.
+        rms_px: RMS reprojection error of the focal fit (nan when not fitted).
+        warning: A sentence for the user when the focal length could not be fitted.
+    """
+
+    K: F64
+    source: str
+    table: F64 | None
+    table_inliers: int
+    rms_px: float
+    warning: str
+
+
+MIN_VIEW_INLIERS = 25
+MIN_CALIB_POINTS = 150
+MAX_FOCAL_STD = 0.01  # relative standard deviation of the fitted focal length
+
+
+def _fit_focal(
+    obj: list[npt.NDArray[np.float32]],
+    img: list[npt.NDArray[np.float32]],
+    size: tuple[int, int],
+    K: F64,
+    flags: int,
+) -> tuple[float, F64, float] | None:
+    """``(rms, K, relative std of f)`` of a focal-only calibration; badly fitting views are dropped once.
+
+    The spread comes from how much worse the fit gets with the focal length held 3% off either
+    way (extrinsics re-fitted): views that cannot tell focal length from depth barely change.
+    """
+    try:
+        for _ in range(2):
+            err, K1, _, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+                obj, img, size, K.copy(), np.zeros(5), flags=flags
+            )
+            bad = np.asarray(per_view).reshape(-1) > 2.5
+            if not bad.any() or bad.all() or len(obj) - int(bad.sum()) < 2:
+                break
+            obj = [o for o, b in zip(obj, bad, strict=True) if not b]
+            img = [i for i, b in zip(img, bad, strict=True) if not b]
+        worse = []
+        for r in (0.97, 1.03):
+            Kr = np.asarray(K1, dtype=np.float64).copy()
+            Kr[0, 0] *= r
+            Kr[1, 1] *= r
+            e, *_ = cv2.calibrateCamera(
+                obj, img, size, Kr, np.zeros(5), flags=flags | cv2.CALIB_FIX_FOCAL_LENGTH
+            )
+            worse.append(float(e))
+    except cv2.error:
+        return None
+    # Squared-error rise a 3% focal change causes, in units of the per-coordinate noise:
+    # a chi-square, so the focal length's standard deviation is 3% / sqrt of it.
+    n = sum(len(o) for o in obj)
+    rise = n * (min(worse) ** 2 - float(err) ** 2) / max(float(err) ** 2 / 2, 1e-12)
+    return float(err), np.asarray(K1, dtype=np.float64), 0.03 / np.sqrt(max(rise, 1e-12))
+
+
+def calibrate(
+    grays: Sequence[npt.NDArray[np.uint8]], scene: SceneModel, K0: F64, *, fit_focal: bool
+) -> Calibration:
+    """Fit the focal length on sampled demo frames and place the table.
+
+    Every part found in a sampled frame is one calibration view (its own pose); the table's
+    points, pooled over the frames (the camera is static), are one more. ``cv2.calibrateCamera``
+    then fits the focal length alone (principal point, aspect and distortion fixed). The fit
+    is kept only when it is well supported and explains the views.
+    """
+    sift = cv2.SIFT_create(nfeatures=3000, contrastThreshold=0.02)
+    matcher = Matcher(scene)
+    indices = [p.index for p in scene.parts]
+    K = K0.copy()
+    source, rms, warning = ("task" if not fit_focal else "scan"), float("nan"), ""
+    feats = [detect_features(g, sift) for g in grays]
+    matches = [matcher.match(f) for f in feats]
+    h, w = grays[0].shape[:2]
+
+    def table_pool() -> tuple[F64, F64]:
+        pts, xy = [], []
+        for f, (qi, ti) in zip(feats, matches, strict=True):
+            sel = matcher.labels[ti] == -1
+            pts.append(matcher.points[ti[sel]])
+            xy.append(f.xy[qi[sel]])
+        return np.concatenate(pts).astype(np.float64), np.concatenate(xy).astype(np.float64)
+
+    if fit_focal:
+        for _ in range(2):
+            obj, img = [], []
+            for f, (qi, ti) in zip(feats, matches, strict=True):
+                for p in indices:
+                    sel = matcher.labels[ti] == p
+                    fit = solve_pose(
+                        matcher.points[ti[sel]], f.xy[qi[sel]], K, iterations=500, threshold_px=6.0
+                    )
+                    if fit is not None and fit.inliers >= MIN_VIEW_INLIERS:
+                        obj.append(fit.points.astype(np.float32))
+                        img.append(fit.xy.astype(np.float32))
+            tp, tx = table_pool()
+            tfit = solve_pose(tp, tx, K, iterations=2000, threshold_px=6.0)
+            if tfit is not None and tfit.inliers >= MIN_VIEW_INLIERS:
+                obj.append(tfit.points.astype(np.float32))
+                img.append(tfit.xy.astype(np.float32))
+            n = sum(len(o) for o in obj)
+            if len(obj) < 2 or n < MIN_CALIB_POINTS:
+                warning = (
+                    f"too little of the scene was recognised to fit the demo camera's focal length ({n} points); "
+                    "using the scan phone's (set task.track.focal_px if the demo used another lens)"
+                )
+                break
+            flags = (
+                cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT | cv2.CALIB_FIX_ASPECT_RATIO
+                | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3
+            )  # fmt: skip
+            fitted = _fit_focal(obj, img, (w, h), K, flags)
+            if fitted is None:
+                warning = "the demo camera's focal length fit failed; using the scan phone's"
+                break
+            err, K1, spread = fitted
+            ratio = K1[0, 0] / K0[0, 0]
+            if spread > MAX_FOCAL_STD:
+                warning = (
+                    f"the demo frames do not pin down the camera's focal length (+-{100 * spread:.1f}%); using the scan phone's "
+                    "(set task.track.focal_px if the demo used another lens)"
+                )
+                K = K0.copy()
+                break
+            if not (np.isfinite(err) and err < 2.0 and 0.6 < ratio < 1.6):
+                warning = (
+                    f"the demo camera's focal length fit was implausible (x{ratio:.2f}, rms {err:.1f} px); "
+                    "using the scan phone's (set task.track.focal_px if the demo used another lens)"
+                )
+                K = K0.copy()
+                break
+            K, rms, source = K1, err, "video"
+    tp, tx = table_pool()
+    tfit = solve_pose(tp, tx, K, iterations=2000)
+    if tfit is not None and tfit.inliers >= MIN_TABLE_INLIERS:
+        return Calibration(K, source, tfit.T_cam_part, tfit.inliers, rms, warning)
+    return Calibration(K, source, None, 0 if tfit is None else tfit.inliers, rms, warning)

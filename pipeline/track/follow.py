@@ -18,7 +18,16 @@ import numpy as np
 import numpy.typing as npt
 
 from ._assets import SceneModel
-from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
+from ._model import PartSurface
+from .initialise import (
+    Features,
+    Matcher,
+    PoseFit,
+    detect_features,
+    initialise_parts,
+    reprojection_errors,
+    solve_pose,
+)
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -26,7 +35,13 @@ F32 = npt.NDArray[np.float32]
 LK_WINDOW = (21, 21)
 LK_LEVELS = 3
 FB_MAX_PX = 1.0
-TABLE = -1
+ROI_PX = 240
+FLOW_KEEP_PX = 1.5
+JUMP_DEG = 8.0
+JUMP_FRAC = 0.15
+SKIN_LO = np.array([0, 140, 90], np.uint8)  # YCrCb
+SKIN_HI = np.array([255, 175, 125], np.uint8)
+SIFT_CONTRAST = 0.02
 
 
 @dataclass(frozen=True)
@@ -69,12 +84,14 @@ class TrackerSettings:
         redetect_every: Frames between SIFT attempts while some part is lost.
         min_points: Re-anchor a part when fewer flow points than this survive.
         sift_features: Cap on SIFT features per frame.
+        max_points: Flow points per part, topped up with mesh-anchored corners at re-anchoring.
     """
 
-    reanchor_every: int = 10
+    reanchor_every: int = 5
     redetect_every: int = 2
     min_points: int = 40
     sift_features: int = 2000
+    max_points: int = 250
 
 
 class Tracker:
@@ -84,10 +101,16 @@ class Tracker:
         self.scene = scene
         self.K = K
         self.settings = settings or TrackerSettings()
-        self.matcher = Matcher(scene)
-        self.sift = cv2.SIFT_create(nfeatures=self.settings.sift_features)
+        self.matcher = Matcher(scene, table=False)
+        self.part_matchers = {p.index: Matcher(scene, [p.index], table=False) for p in scene.parts}
+        self.sift = cv2.SIFT_create(
+            nfeatures=self.settings.sift_features, contrastThreshold=SIFT_CONTRAST
+        )
+        self.sift_roi = cv2.SIFT_create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
         self.tracks = {p.index: _Track() for p in scene.parts}
-        self.table: list[PoseFit] = []
+        self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in scene.parts}
+        self._gray: npt.NDArray[np.uint8] | None = None
+        self._bgr: npt.NDArray[np.uint8] | None = None
         self._prev_gray: npt.NDArray[np.uint8] | None = None
         self._since_anchor = 0
         self._since_detect = 0
@@ -135,40 +158,138 @@ class Tracker:
             out[i] = Observation(fit.T_cam_part, fit.inliers, len(pts), fit.error_px, "flow")
         return out
 
+    def _anchor_roi(self, gray: npt.NDArray[np.uint8], i: int, T: F64) -> PoseFit | None:
+        """Re-match one part's SIFT features inside its predicted image region, upscaled if small."""
+        part = self.scene.parts[i]
+        if len(part.points) < 6:
+            return None
+        p = part.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+        front = p[:, 2] > 1e-3
+        if front.sum() < 6:
+            return None
+        uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
+        h, w = gray.shape
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        side = float(max(hi - lo))
+        margin = 0.2 * side + 12
+        x0, y0 = np.maximum(lo - margin, 0).astype(int)
+        x1, y1 = np.minimum(hi + margin, [w, h]).astype(int)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return None
+        crop = gray[y0:y1, x0:x1]
+        scale = float(np.clip(ROI_PX / max(x1 - x0, y1 - y0), 1.0, 3.0))
+        if scale > 1.0:
+            crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+        feats = detect_features(crop, self.sift_roi)
+        feats = Features(feats.xy / scale + np.array([x0, y0], np.float32), feats.descriptors)
+        matcher = self.part_matchers[i]
+        qi, ti = matcher.match(feats)
+        if len(qi) < 6:
+            return None
+        # Guided: keep matches that land near where the prior pose puts their model point.
+        cam = matcher.points[ti].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+        ok = cam[:, 2] > 1e-3
+        err = np.full(len(qi), np.inf)
+        err[ok] = np.linalg.norm(
+            (cam[ok] @ self.K.T)[:, :2] / cam[ok, 2:3] - feats.xy[qi[ok]], axis=1
+        )
+        keep = err < max(20.0, 0.25 * side)
+        return solve_pose(
+            matcher.points[ti[keep]], feats.xy[qi[keep]], self.K, guess=T, iterations=200
+        )
+
     def _anchor(
         self, gray: npt.NDArray[np.uint8], obs: dict[int, Observation], parts: list[int]
     ) -> None:
-        feats: Features = detect_features(gray, self.sift)
-        guesses = {i: o.T_cam_part for i, o in obs.items() if o.T_cam_part is not None}
+        missing: list[int] = []
         for i in parts:
-            if i not in guesses and self.tracks[i].T is not None and self.tracks[i].lost < 3:
-                pred = self._predict(self.tracks[i])
-                if pred is not None:
-                    guesses[i] = pred
-        fits = initialise_parts(feats, self.matcher, self.K, [*parts, TABLE], guesses)
-        if TABLE in fits:
-            self.table.append(fits[TABLE])
-        for i in parts:
-            fit = fits.get(i)
-            if fit is None:
-                continue
             t = self.tracks[i]
             prev = obs.get(i)
-            if prev is not None and prev.T_cam_part is not None and len(t.points):
-                # Joint refinement over the re-matched and the flow points.
-                pts = np.concatenate([fit.points, t.points])
-                xy = np.concatenate([fit.xy, t.xy])
-                joint = solve_pose(pts, xy, self.K, guess=fit.T_cam_part, iterations=100)
-                fit = joint if joint is not None and joint.inliers >= fit.inliers else fit
-            t.points, t.xy = _dedupe(fit.points, fit.xy)
-            t.anchored = len(t.points)
-            obs[i] = Observation(
-                fit.T_cam_part, fit.inliers, fit.candidates, fit.error_px, "features"
-            )
+            guess = prev.T_cam_part if prev is not None else None
+            if guess is None and t.T is not None and t.lost < 5:
+                guess = self._predict(t)
+            fit = self._anchor_roi(gray, i, guess) if guess is not None else None
+            if fit is None:
+                if prev is None or prev.T_cam_part is None:
+                    missing.append(i)
+                continue
+            self._adopt(i, fit, obs)
+        if missing:
+            feats = detect_features(gray, self.sift)
+            for i, fit in initialise_parts(feats, self.matcher, self.K, missing).items():
+                self._adopt(i, fit, obs)
 
-    def step(self, gray: npt.NDArray[np.uint8]) -> dict[int, Observation]:
-        """Track one frame (``(H, W)`` uint8 grey); returns an observation for every part index."""
+    def _adopt(self, i: int, fit: PoseFit, obs: dict[int, Observation]) -> None:
+        """Take a re-matched fit; flow points it agrees with (within ``FLOW_KEEP_PX``) stay.
+
+        The re-matched pose leads: flow points that drifted or slid onto the hand are
+        dropped here instead of pulling the pose with them.
+        """
+        t = self.tracks[i]
+        prev = obs.get(i)
+        if prev is not None and prev.T_cam_part is not None:
+            jump = np.linalg.inv(prev.T_cam_part) @ fit.T_cam_part
+            ang = np.degrees(np.arccos(np.clip((np.trace(jump[:3, :3]) - 1) / 2, -1, 1)))
+            far = (
+                ang > JUMP_DEG or np.linalg.norm(jump[:3, 3]) > JUMP_FRAC * self.scene.parts[i].size
+            )
+            if far and fit.inliers < 2 * prev.inliers:
+                return  # a re-match far from a well-tracked pose is more likely a false one
+        if len(t.points):
+            err = reprojection_errors(fit.T_cam_part, t.points, t.xy, self.K)
+            keep = err < FLOW_KEEP_PX
+            pts = np.concatenate([fit.points, t.points[keep]])
+            xy = np.concatenate([fit.xy, t.xy[keep]])
+            joint = solve_pose(pts, xy, self.K, guess=fit.T_cam_part, iterations=50)
+            if joint is not None and joint.inliers >= fit.inliers:
+                fit = joint
+        t.points, t.xy = _dedupe(fit.points, fit.xy)
+        self._replenish(i, fit.T_cam_part)
+        t.anchored = len(t.points)
+        obs[i] = Observation(fit.T_cam_part, fit.inliers, fit.candidates, fit.error_px, "features")
+
+    def _replenish(self, i: int, T: F64) -> None:
+        """Add corners inside the part's outline, anchored on its mesh, up to ``max_points``."""
+        t = self.tracks[i]
+        surface = self.surfaces.get(i)
+        gray = self._gray
+        room = self.settings.max_points - len(t.points)
+        if surface is None or gray is None or room < 20:
+            return
+        mask = surface.outline_mask(T, self.K, gray.shape[:2])
+        if mask is None:
+            return
+        ys, xs = np.nonzero(mask)
+        if len(xs) < 50:
+            return
+        x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+        roi = mask[y0:y1, x0:x1]
+        for x, y in np.round(t.xy).astype(int):
+            cv2.circle(roi, (int(x - x0), int(y - y0)), 4, 0, -1)
+        if self._bgr is not None:
+            # Corners on skin would anchor the hand to the part: leave them out.
+            ycc = cv2.cvtColor(self._bgr[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb)
+            skin = cv2.inRange(ycc, SKIN_LO, SKIN_HI)
+            roi[cv2.dilate(skin, np.ones((7, 7), np.uint8)) > 0] = 0
+        corners = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], room, 0.01, 4, mask=roi, blockSize=5)
+        if corners is None:
+            return
+        corners = corners + np.array([x0, y0], np.float32)
+        xy = corners.reshape(-1, 2).astype(np.float64)
+        pts, ok = surface.backproject(T, self.K, xy)
+        t.points = np.concatenate([t.points, pts[ok]]).astype(np.float32)
+        t.xy = np.concatenate([t.xy, xy[ok]]).astype(np.float32)
+
+    def step(
+        self, gray: npt.NDArray[np.uint8], bgr: npt.NDArray[np.uint8] | None = None
+    ) -> dict[int, Observation]:
+        """Track one frame (``(H, W)`` uint8 grey, optionally the colour frame for the skin mask).
+
+        Returns:
+            An observation for every part index.
+        """
         self.frame += 1
+        self._gray, self._bgr = gray, bgr
         obs = self._flow(gray)
         s = self.settings
         lost = [

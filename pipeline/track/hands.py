@@ -73,8 +73,10 @@ class HandDetector:
         worlds = res.multi_hand_world_landmarks or []  # pyright: ignore[reportAttributeAccessIssue]
         for k, lm in enumerate(res.multi_hand_landmarks):  # pyright: ignore[reportAttributeAccessIssue]
             cls = res.multi_handedness[k].classification[0]  # pyright: ignore[reportAttributeAccessIssue]
-            # MediaPipe labels assume a mirrored (selfie) image; a demo camera is not mirrored.
-            hand = "right" if cls.label == "Left" else "left"
+            # The label is taken as the person's hand for an unmirrored camera (what this
+            # MediaPipe build reports on rear-camera video); two hands in one frame are
+            # ordered by image position instead (see :func:`assign_hands`).
+            hand = "right" if cls.label == "Right" else "left"
             xy = np.array([[p.x * w, p.y * h] for p in lm.landmark], dtype=np.float64)
             metric = (
                 np.array([[p.x, p.y, p.z] for p in worlds[k].landmark], dtype=np.float64)
@@ -106,21 +108,30 @@ def assign_hands(
     kp = np.full((F, H, 21, 2), np.nan)
     met = np.full((F, H, 21, 3), np.nan)
     score = np.zeros((F, H))
+    last: dict[int, F64] = {}
     for k, dets in enumerate(detections):
         f = k * every
         if f >= F:
             break
         if H == 1:
-            best = sorted(dets, key=lambda d: -d.score)[:1]
-            pairs = [(0, d) for d in best]
+            pairs = [(0, d) for d in sorted(dets, key=lambda d: -d.score)[:1]]
+        elif len(dets) >= 2:
+            # Two hands: the one further left in the image is the left hand (a camera that
+            # looks the way the person does), which is steadier than per-hand labels.
+            two = sorted(sorted(dets, key=lambda d: -d.score)[:2], key=lambda d: d.xy[0, 0])
+            pairs = [(hand_names.index("left"), two[0]), (hand_names.index("right"), two[1])]
+        elif len(dets) == 1:
+            d = dets[0]
+            if last:
+                h = min(last, key=lambda j: float(np.linalg.norm(last[j] - d.xy[0])))
+            else:
+                h = hand_names.index(d.hand) if d.hand in hand_names else 0
+            pairs = [(h, d)]
         else:
-            pairs = [
-                (hand_names.index(d.hand), d)
-                for d in sorted(dets, key=lambda d: d.score)
-                if d.hand in hand_names
-            ]
+            pairs = []
         for h, d in pairs:
             kp[f, h], met[f, h], score[f, h] = d.xy, d.metric, d.score
+            last[h] = d.xy[0]
     if every > 1:
         for k in range(n - 1):
             a, b = k * every, (k + 1) * every
@@ -215,25 +226,27 @@ def motion_profile(T_world_part: F64, size: float) -> F64:
     return np.linalg.norm(T_world_part[:, :3, 3] - T0[:3, 3], axis=1) + np.arccos(cos) * size / 2
 
 
-def onset_and_stop(T_world_part: F64, size: float, noise: float = 0.002) -> tuple[int, int] | None:
-    """Frames where the part starts moving and stops, or None when it never moves.
+def onset_and_stop(T_world_part: F64, size: float, step: float = 0.0005) -> tuple[int, int] | None:
+    """Frames where the part starts moving and where it comes to rest, or None when it never moves.
 
-    A part moves once it is more than 10% of its largest excursion from its first pose;
-    the onset is walked back to where it left its noise band, and the stop likewise
-    forward from the last frame more than 10% away from its final pose.
+    The part is moving once it is more than 10% of its largest excursion away from its first
+    pose; the onset is walked back for as long as the distance keeps shrinking by more than
+    ``step`` metres a frame, so tracking jitter before the motion does not pull the onset
+    early. The stop is found the same way from the final pose.
     """
     start = motion_profile(T_world_part, size)
-    end = motion_profile(T_world_part[::-1], size)[::-1]
+    end = motion_profile(T_world_part[::-1], size)
     span = float(start.max())
-    if span < max(5 * noise, 0.05 * size):
+    if span < max(0.01, 0.05 * size):
         return None
-    a = int(np.argmax(start > 0.1 * span))
-    while a > 0 and start[a - 1] > noise:
-        a -= 1
-    b = int(len(end) - 1 - np.argmax(end[::-1] > 0.1 * span))
-    while b < len(end) - 1 and end[b + 1] > noise:
-        b += 1
-    return max(0, a - 1), b
+
+    def walk_back(d: F64) -> int:
+        a = int(np.argmax(d > 0.1 * float(d.max())))
+        while a > 0 and d[a - 1] < d[a] - step:
+            a -= 1
+        return a
+
+    return walk_back(start), len(end) - 1 - walk_back(end)
 
 
 def nearest_part(tips_world: F64, centroids_world: F64) -> tuple[int, F64] | None:

@@ -23,6 +23,8 @@ F32 = npt.NDArray[np.float32]
 RATIO = 0.8
 MIN_INLIERS = 12
 RANSAC_PX = 4.0
+KNN = 6
+DUPLICATE_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -157,32 +159,52 @@ class Matcher:
     indices, ``-1`` the table/background.
     """
 
-    def __init__(self, scene: SceneModel) -> None:
-        descs = [p.descriptors for p in scene.parts] + [scene.table_descriptors]
+    def __init__(
+        self, scene: SceneModel, parts: list[int] | None = None, table: bool = True
+    ) -> None:
+        chosen = [p for p in scene.parts if parts is None or p.index in parts]
+        descs = [p.descriptors for p in chosen] + ([scene.table_descriptors] if table else [])
         self.labels = np.concatenate(
-            [np.full(len(p.descriptors), p.index) for p in scene.parts]
-            + [np.full(len(scene.table_descriptors), -1)]
+            [np.full(len(p.descriptors), p.index) for p in chosen]
+            + ([np.full(len(scene.table_descriptors), -1)] if table else [])
         ).astype(np.int64)
-        self.points = np.concatenate([p.points for p in scene.parts] + [scene.table_points]).astype(
-            np.float32
-        )
+        self.points = np.concatenate(
+            [p.points for p in chosen] + ([scene.table_points] if table else [])
+        ).astype(np.float32)
         self.descriptors = np.concatenate(descs).astype(np.float32)
         self._flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 48})
-        self._flann.add([self.descriptors])
-        self._flann.train()
+        if len(self.descriptors) >= 2:
+            self._flann.add([self.descriptors])
+            self._flann.train()
 
     def match(
         self, feats: Features, ratio: float = RATIO
     ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-        """Ratio-test matches: ``(frame_idx, model_idx)`` index arrays."""
+        """Ratio-test matches: ``(frame_idx, model_idx)`` index arrays.
+
+        The second neighbour of the ratio test is the nearest one that is another 3D point
+        (more than ``DUPLICATE_M`` away, or another label): scans see a spot from many views,
+        and its near-duplicate points must not veto each other.
+        """
         if len(feats.descriptors) < 2 or len(self.descriptors) < 2:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
-        knn = self._flann.knnMatch(feats.descriptors, k=2)
+        k = min(KNN, len(self.descriptors))
+        knn = self._flann.knnMatch(feats.descriptors, k=k)
         qi, ti = [], []
         for m in knn:
-            if len(m) == 2 and m[0].distance < ratio * m[1].distance:
-                qi.append(m[0].queryIdx)
-                ti.append(m[0].trainIdx)
+            if len(m) < 2:
+                continue
+            best = m[0]
+            p0, l0 = self.points[best.trainIdx], self.labels[best.trainIdx]
+            rival = None
+            for other in m[1:]:
+                same = self.labels[other.trainIdx] == l0
+                if not same or np.sum((self.points[other.trainIdx] - p0) ** 2) > DUPLICATE_M**2:
+                    rival = other
+                    break
+            if rival is None or best.distance < ratio * rival.distance:
+                qi.append(best.queryIdx)
+                ti.append(best.trainIdx)
         return np.asarray(qi, np.intp), np.asarray(ti, np.intp)
 
 

@@ -67,8 +67,7 @@ def _local_fit(rotvec_rel: F64, trans: F64, d: F64, w: F64) -> tuple[F64, F64] |
     n = int((w > 0).sum())
     if n == 0:
         return None
-    sides = (np.any((d < 0) & (w > 0)), np.any((d > 0) & (w > 0)))
-    degree = 2 if n >= 5 and all(sides) else (1 if n >= 3 and all(sides) else 0)
+    degree = 2 if n >= 5 else (1 if n >= 3 else 0)
     A = np.vander(d, degree + 1, increasing=True) * np.sqrt(w)[:, None]
     Y = np.concatenate([rotvec_rel, trans], axis=1) * np.sqrt(w)[:, None]
     coef, *_ = np.linalg.lstsq(A, Y, rcond=None)

@@ -160,12 +160,9 @@ def _user_edits(
     return pins, bad
 
 
-def _hand_names(task: Task, raw: RawTrack) -> list[str]:
-    if task.bimanual:
-        return ["left", "right"]
-    if len(raw.hand_right) and raw.hand_right.mean() < 0.5:
-        return ["left"]
-    return ["right"]
+def _hand_names(task: Task) -> list[str]:
+    """``["left", "right"]`` for a bimanual task; a one-handed demo is the ``right`` hand."""
+    return ["left", "right"] if task.bimanual else ["right"]
 
 
 def _fallback_parts(
@@ -185,13 +182,12 @@ def _fallback_parts(
         return {}
     if len(names) == 1 or len(spans) == 1:
         return {n: spans[0][1] for n in names}
-    # Two hands on two moving parts: the camera is taken to face the person, so the
-    # person's left hand is on the image's right.
+    # Two hands on two moving parts: the one further left in the image goes to the left
+    # hand (a camera that looks the way the person does).
     two = [i for _, i in spans[:2]]
     u = [(K @ T_cam[0, i, :3, 3])[0] / T_cam[0, i, 2, 3] for i in two]
-    right_in_image = two[int(np.argmax(u))]
-    other = two[0] if right_in_image == two[1] else two[1]
-    return {"left": right_in_image, "right": other}
+    left = two[int(np.argmin(u))]
+    return {"left": left, "right": two[1] if left == two[0] else two[0]}
 
 
 def _events_for_hand(
@@ -256,9 +252,12 @@ def run_track(
         report(progress, STAGE, 0, max(info.frames, 1), "tracking parts and hands")
         raw = raw_pass(
             info, scene, K, hands_every=task.track.hands_every, max_hands=max_hands,
-            settings=tracker, progress=progress, cancel=cancel,
+            fit_focal=task.track.focal_px is None, settings=tracker, progress=progress, cancel=cancel,
         )  # fmt: skip
         raw.save(cache, key)
+    K = raw.K
+    if raw.calibration_warning:
+        messages.append(raw.calibration_warning)
     F = raw.frames
     names = [p.name for p in scene.parts]
     found = raw.measured.any(axis=0)
@@ -277,13 +276,22 @@ def run_track(
     # 2. Temporal processing in the camera frame, the camera in the world, user edits.
     smoothed = _smooth_all(raw, scene.parts, {}, {})
     T_cam = np.stack([s.T for s in smoothed], axis=1)
+    weight = raw.inliers.mean(axis=0)
     static = {
-        p.name: (T_cam[0, p.index], p.T_world_part_scan)
+        p.name: (T_cam[0, p.index], p.T_world_part_scan, float(weight[p.index]))
         for p in scene.parts
         if _is_static(T_cam[:, p.index], p.size)
     }
-    first = {p.name: (T_cam[0, p.index], p.T_world_part_scan) for p in scene.parts}
-    cam: CameraEstimate = estimate_camera(raw.table, raw.table_inliers, static, first)
+    first = {
+        p.name: (T_cam[0, p.index], p.T_world_part_scan, float(weight[p.index]))
+        for p in scene.parts
+    }
+    cam: CameraEstimate = estimate_camera(
+        raw.table[0] if len(raw.table) else None,
+        float(raw.table_inliers[0]) if len(raw.table_inliers) else 0.0,
+        static,
+        first,
+    )
     if cam.warning:
         messages.append(cam.warning)
     T_cam_world = np.linalg.inv(cam.T_world_cam)
@@ -342,7 +350,7 @@ def run_track(
         )
 
     # 5. Hands: keypoints, 3D, grasped part and grasp/release frames.
-    hand_names = _hand_names(task, raw)
+    hand_names = _hand_names(task)
     kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
     tips_px = (
         np.nanmean(kp2d[:, :, [THUMB_TIP, INDEX_TIP]], axis=2)
@@ -404,6 +412,7 @@ def run_track(
         "camera_source": cam.source,
         "hand_source": hand_source,
         "K": K.tolist(),
+        "K_source": raw.K_source,
         "warnings": messages,
     }
     events_doc = {

@@ -1,0 +1,102 @@
+"""Hands: slot assignment, 3D lifting, the grasped-part rule, motion onset/stop, MediaPipe itself."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline.track.hands import (
+    HandDetection,
+    HandDetector,
+    assign_hands,
+    lift_hands,
+    nearest_part,
+    onset_and_stop,
+    surface_depth,
+)
+
+K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+
+
+def _det(hand: str, x: float, score: float = 0.9) -> HandDetection:
+    xy = np.c_[np.full(21, x), np.linspace(200, 260, 21)]
+    metric = np.c_[np.zeros(21), np.linspace(0, 0.06, 21), np.linspace(0, 0.01, 21)]
+    return HandDetection(hand, score, xy, metric)
+
+
+def test_assign_by_position_and_interpolate() -> None:
+    dets = [[_det("right", 100), _det("right", 500)], [], [_det("left", 510)], [_det("right", 120)]]
+    kp, met, score = assign_hands(dets, ["left", "right"], every=2, frames=8)
+    assert kp.shape == (8, 2, 21, 2) and met.shape == (8, 2, 21, 3) and score.shape == (8, 2)
+    assert kp[0, 0, 0, 0] == 100 and kp[0, 1, 0, 0] == 500  # image-left is the left hand
+    assert kp[4, 1, 0, 0] == 510  # one hand: the slot whose last wrist was nearest
+    assert kp[6, 0, 0, 0] == 120
+    assert np.isnan(kp[2]).all()  # frame 2 saw nothing; neighbours do not bridge across it
+    assert score[7].sum() == 0  # past the last detection step
+    kp1, _, _ = assign_hands(
+        [[_det("left", 300, 0.5), _det("right", 200, 0.8)]], ["right"], every=1, frames=1
+    )
+    assert kp1[0, 0, 0, 0] == 200  # one named hand: the best-scoring detection
+
+
+def test_lift_with_part_depth_and_metric_fallback() -> None:
+    F, H = 2, 1
+    rng = np.random.default_rng(0)
+    hand = rng.uniform(-0.05, 0.05, (21, 3))  # metric landmarks, hand-centred
+    cam = hand + [0.02, 0.01, 0.55]
+    metric = np.repeat(hand[None, None], F, axis=0)
+    kp = np.repeat(((cam @ K.T)[:, :2] / cam[:, 2:3])[None, None], F, axis=0)
+    depth = np.array([[0.6], [np.nan]])
+    out = lift_hands(kp, metric, K, depth)
+    tips = out[0, 0, [4, 8], 2].mean()
+    assert abs(tips - 0.6) < 1e-9  # fingertips at the part surface
+    # No part near: MediaPipe's metric hand placed by PnP recovers the true depth.
+    np.testing.assert_allclose(out[1, 0], cam, atol=1e-4)
+    uv = (out[0, 0] @ K.T)[:, :2] / out[0, 0, :, 2:3]
+    np.testing.assert_allclose(uv, kp[0, 0], atol=1e-6)
+
+
+def test_surface_depth_ray_casts_the_posed_mesh() -> None:
+    import trimesh
+
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    T = np.eye(4)
+    T[:3, 3] = [0, 0, 0.5]
+    tips = np.array([[320.0, 240.0], [10.0, 10.0], [np.nan, np.nan]])
+    z = surface_depth(tips, np.repeat(T[None, None], 3, axis=0), [(box.vertices, box.faces)], K)
+    assert abs(z[0] - 0.45) < 1e-4 and np.isnan(z[1]) and np.isnan(z[2])
+
+
+def test_nearest_part_is_the_papers_rule() -> None:
+    F = 10
+    centroids = np.zeros((F, 2, 3))
+    centroids[:, 1] = [0.3, 0, 0]
+    tips = np.zeros((F, 2, 3)) + [0.25, 0, 0.02]
+    tips[:3] = np.nan
+    part, agg = nearest_part(tips, centroids)
+    assert part == 1 and agg.shape == (2,)
+    assert nearest_part(np.full((F, 2, 3), np.nan), centroids) is None
+
+
+def test_onset_and_stop() -> None:
+    F = 120
+    s = np.clip((np.arange(F) - 45) / 40.0, 0, 1)
+    s = s**3 * (10 - 15 * s + 6 * s**2)
+    T = np.tile(np.eye(4), (F, 1, 1))
+    T[:, :3, 3] = np.outer(s, [0.2, 0.05, 0])
+    T[:, :3, :3] = Rotation.from_rotvec(np.outer(s, [0, 0, 1.0])).as_matrix()
+    rng = np.random.default_rng(0)
+    T[:, :3, 3] += rng.normal(0, 3e-4, (F, 3))
+    a, b = onset_and_stop(T, 0.1)
+    assert abs(a - 45) <= 3 and abs(b - 85) <= 3
+    still = np.tile(np.eye(4), (F, 1, 1))
+    still[:, :3, 3] += rng.normal(0, 3e-4, (F, 3))
+    assert onset_and_stop(still, 0.1) is None
+
+
+def test_mediapipe_runs_offline_and_sees_no_hand_in_a_blank_frame() -> None:
+    det = HandDetector(max_hands=2)
+    try:
+        assert det.detect(np.full((480, 640, 3), 127, np.uint8)) == []
+    finally:
+        det.close()

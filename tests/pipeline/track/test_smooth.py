@@ -1,0 +1,114 @@
+"""Temporal processing: zero-lag smoothing, outliers, gaps, pins, confidence."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pipeline.track.smooth import confidence, low_confidence_segments, smooth_track
+
+
+def _poses(rotvecs: np.ndarray, trans: np.ndarray) -> np.ndarray:
+    T = np.tile(np.eye(4), (len(trans), 1, 1))
+    T[:, :3, :3] = Rotation.from_rotvec(rotvecs).as_matrix()
+    T[:, :3, 3] = trans
+    return T
+
+
+def _rot_err(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(
+        (Rotation.from_matrix(a[:, :3, :3]).inv() * Rotation.from_matrix(b[:, :3, :3])).magnitude()
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    w=st.floats(-0.05, 0.05),
+    v=st.tuples(st.floats(-0.01, 0.01), st.floats(-0.01, 0.01), st.floats(-0.01, 0.01)),
+    acc=st.floats(-2e-4, 2e-4),
+)
+def test_quadratic_motion_passes_through_without_lag(
+    w: float, v: tuple[float, float, float], acc: float
+) -> None:
+    F = 40
+    f = np.arange(F, dtype=float)
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    T = _poses(
+        np.outer(w * f, axis), np.outer(f, v) + np.outer(acc * f**2, [1, 0, 0]) + [0, 0, 0.6]
+    )
+    out = smooth_track(T, np.ones(F), 0.1)
+    assert out.valid.all()
+    assert _rot_err(out.T, T).max() < 1e-6
+    assert np.abs(out.T[:, :3, 3] - T[:, :3, 3]).max() < 1e-9
+
+
+def test_noise_is_reduced_and_outliers_rejected() -> None:
+    rng = np.random.default_rng(0)
+    F = 80
+    f = np.arange(F, dtype=float)
+    truth = _poses(np.outer(0.01 * f, [0, 0, 1]), np.c_[0.002 * f, np.zeros(F), np.full(F, 0.5)])
+    noisy = truth.copy()
+    noisy[:, :3, 3] += rng.normal(0, 0.001, (F, 3))
+    noisy[:, :3, :3] = (
+        Rotation.from_rotvec(rng.normal(0, np.radians(0.3), (F, 3))).as_matrix() @ noisy[:, :3, :3]
+    )
+    bad = [10, 40, 41]
+    noisy[bad, :3, 3] += 0.05  # far off: must be rejected
+    out = smooth_track(noisy, np.ones(F), 0.1)
+    assert set(np.flatnonzero(out.outlier)) == set(bad)
+    assert not out.valid[bad].any()
+    good = np.setdiff1d(np.arange(F), bad)
+    raw_err = np.linalg.norm(noisy[good, :3, 3] - truth[good, :3, 3], axis=1).mean()
+    smooth_err = np.linalg.norm(out.T[good, :3, 3] - truth[good, :3, 3], axis=1).mean()
+    assert smooth_err < 0.7 * raw_err
+    assert np.linalg.norm(out.T[bad, :3, 3] - truth[bad, :3, 3], axis=1).max() < 0.005
+
+
+def test_gaps_are_bridged_and_ends_held() -> None:
+    F = 60
+    f = np.arange(F, dtype=float)
+    truth = _poses(np.outer(0.02 * f, [1, 0, 0]), np.c_[0.001 * f, np.zeros(F), np.full(F, 0.5)])
+    w = np.ones(F)
+    w[20:35] = 0.0  # a loss
+    w[:8] = 0.0  # not found at the start
+    out = smooth_track(truth, w, 0.1)
+    assert not out.valid[20:35].any() and out.valid[35:].all()
+    assert out.gap[27] > 5
+    # Linear motion: the bridge is exact.
+    assert np.abs(out.T[20:35, :3, 3] - truth[20:35, :3, 3]).max() < 1e-6
+    assert _rot_err(out.T[20:35], truth[20:35]).max() < 1e-4
+    np.testing.assert_allclose(out.T[0], out.T[5], atol=1e-9)  # held before the first fit
+
+
+def test_pins_are_exact_and_bad_ranges_dropped() -> None:
+    F = 30
+    T = _poses(np.zeros((F, 3)), np.c_[np.zeros((F, 2)), np.full(F, 0.5)])
+    fix = np.eye(4)
+    fix[:3, 3] = [0.01, 0.0, 0.5]
+    bad = np.zeros(F, bool)
+    bad[5:9] = True
+    out = smooth_track(T, np.ones(F), 0.1, pins={15: fix}, bad=bad)
+    np.testing.assert_allclose(out.T[15], fix, atol=1e-12)
+    assert out.valid[15] and not out.valid[5:9].any()
+    # The neighbours bend towards the fix.
+    assert 0 < out.T[14, 0, 3] < 0.01
+
+
+def test_confidence_and_segments() -> None:
+    F = 20
+    T = _poses(np.zeros((F, 3)), np.c_[np.zeros((F, 2)), np.full(F, 0.5)])
+    w = np.ones(F)
+    w[8:12] = 0
+    out = smooth_track(T, w, 0.1)
+    inl = np.full(F, 100.0)
+    err = np.full(F, 0.3)
+    c = confidence(out, inl, err, 0.1)
+    assert c.dtype == np.float32 and (c >= 0).all() and (c <= 1).all()
+    assert c[0] > 0.8 and (c[8:12] < 0.5).all()
+    assert low_confidence_segments(c, 0.5) == [(8, 12)]
+    assert low_confidence_segments(np.array([0.9, 0.1, 0.9, 0.9, 0.1, 0.1, 0.9]), 0.5, merge=2) == [
+        (1, 6)
+    ]
+    assert low_confidence_segments(np.ones(5), 0.5) == []

@@ -1,0 +1,168 @@
+"""``run_track`` end to end on a synthetic example, with assets from the ground-truth fixture.
+
+The assets come from :mod:`tests.pipeline.track.gt_assets` (a perfect reconstruction built
+from the ground truth) until ``pipeline.reconstruct`` lands. Bounds are looser than the
+benchmark's targets (``benchmarks/track.py``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+
+from pipeline.errors import R2R2RError
+from pipeline.geometry import as_matrix, from_matrix
+from pipeline.synthetic import build_example
+from pipeline.task import Workspace, stage_status
+from pipeline.task.sections.track import BadRange, PoseFix
+from pipeline.track import TrackWarning, run_track
+
+from .gt_assets import build_gt_assets
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
+    src = build_example("pick_toy", size="small")
+    root = tmp_path_factory.mktemp("track") / "pick_toy"
+    shutil.copytree(src.root, root)
+    ws = Workspace.open(root)
+    build_gt_assets(ws)
+    return ws
+
+
+def _copy(ws: Workspace, tmp_path: Path) -> Workspace:
+    dst = tmp_path / ws.root.name
+    shutil.copytree(ws.root, dst)
+    return Workspace.open(dst)
+
+
+def _rot_err(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cos = (
+        np.trace(np.swapaxes(a[..., :3, :3], -1, -2) @ b[..., :3, :3], axis1=-2, axis2=-1) - 1
+    ) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+def test_tracks_the_toy_and_writes_the_format(toy: Workspace) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrackWarning)
+        result = run_track(toy, use_cache=False)
+    assert stage_status(toy, "track") == "fresh"
+    tr = np.load(toy.track_dir / "track.npz")
+    demo = np.load(toy.ground_truth_dir / "demo.npz")
+    F = len(demo["T_world_part"])
+    assert result.frames == F and result.parts == ("toy",)
+    assert tr["T_world_part"].shape == (F, 1, 7) and tr["T_cam_part"].shape == (F, 1, 7)
+    assert (
+        tr["confidence"].dtype == np.float32
+        and tr["valid"].dtype == bool
+        and tr["K"].shape == (3, 3)
+    )
+    assert ((tr["confidence"] >= 0) & (tr["confidence"] <= 1)).all()
+    # Pose error in the camera frame (world alignment is exact with the fixture).
+    parts = json.loads((toy.assets_dir / "parts.json").read_text())["parts"]
+    scene = json.loads((toy.ground_truth_dir / "scene.json").read_text())
+    offset = np.linalg.inv(
+        as_matrix(np.asarray(scene["parts"][0]["T_world_part_scan"]))
+    ) @ as_matrix(np.asarray(parts[0]["T_world_part"]))
+    truth = as_matrix(demo["T_cam_part"][:, 0]) @ offset
+    est = as_matrix(tr["T_cam_part"][:, 0])
+    rot = _rot_err(est, truth)
+    trans = np.linalg.norm(est[:, :3, 3] - truth[:, :3, 3], axis=1) / np.linalg.norm(
+        parts[0]["extent"]
+    )
+    assert np.median(rot) < 5.0 and np.median(trans) < 0.06
+    assert (~tr["valid"]).mean() < 0.1
+    hands = np.load(toy.track_dir / "hands.npz")
+    assert hands["keypoints_2d"].shape == (F, 1, 21, 2) and hands["keypoints_3d"].shape == (
+        F,
+        1,
+        21,
+        3,
+    )
+    events = json.loads((toy.track_dir / "events.json").read_text())
+    (hand,) = events["hands"]
+    assert hand["hand"] == "right" and hand["part"] == "toy"
+    assert abs(hand["grasp_frame"] - scene["grasp_frame"]["right"]) <= 6
+    assert hand["source"] in ("hands", "motion")
+    assert all(s["stop"] > s["start"] for s in events["low_confidence"])
+    report = json.loads((toy.track_dir / "report.json").read_text())
+    assert report["frames"] == F and "toy" in report["frames_without_pose"]
+
+
+def test_rerun_honours_fixes_and_bad_ranges_from_the_cache(toy: Workspace, tmp_path: Path) -> None:
+    ws = _copy(toy, tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrackWarning)
+        run_track(ws)  # fills the raw cache (or reuses the copied one)
+        task = ws.load()
+        before = np.load(ws.track_dir / "track.npz")["T_world_part"]
+        pinned = before[60, 0].copy()
+        pinned[4:] += [0.01, 0.0, 0.0]
+        task.track.fixes = [
+            PoseFix(
+                part="toy",
+                frame=60,
+                T_world_part={"wxyz": tuple(pinned[:4]), "xyz": tuple(pinned[4:])},
+            )
+        ]
+        task.track.bad = [BadRange(part="toy", frames={"start": 10, "stop": 15})]
+        ws.save(task)
+        assert stage_status(ws, "track") == "stale"
+        result = run_track(ws)
+    assert result.cached
+    tr = np.load(ws.track_dir / "track.npz")
+    np.testing.assert_allclose(tr["T_world_part"][60, 0], from_matrix(as_matrix(pinned)), atol=1e-6)
+    assert tr["confidence"][60, 0] == 1.0 and tr["valid"][60, 0]
+    assert not tr["valid"][10:15, 0].any()
+    # Re-smoothed around the fix: the neighbours move towards it.
+    assert tr["T_world_part"][59, 0, 4] > before[59, 0, 4]
+    with pytest.raises(R2R2RError, match="nope"):
+        task.track.fixes = [PoseFix(part="nope", frame=1, T_world_part={})]
+        ws.save(task)
+        run_track(ws)
+
+
+def _still_video(src: Path, dst: Path, frames: int = 30) -> None:
+    with av.open(str(src)) as c:
+        first = next(c.decode(video=0)).to_ndarray(format="rgb24")
+    with av.open(str(dst), "w") as c:
+        s = c.add_stream("libx264", rate=30)
+        s.width, s.height, s.pix_fmt = first.shape[1], first.shape[0], "yuv420p"
+        for _ in range(frames):
+            for p in s.encode(av.VideoFrame.from_ndarray(first, format="rgb24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+
+
+def test_bad_inputs_are_clear_errors(toy: Workspace, tmp_path: Path) -> None:
+    ws = _copy(toy, tmp_path)
+    demo = ws.demo_path()
+    good = demo.read_bytes()
+    # No motion at all.
+    _still_video(toy.demo_path(), demo)
+    with pytest.raises(R2R2RError, match="no part moves"):
+        run_track(ws, use_cache=False)
+    # A video of another scene: the parts are never found.
+    other = build_example("lift_box_bimanual", size="small")
+    shutil.copy(other.demo_path(), demo)
+    with pytest.raises(R2R2RError, match="found"):
+        run_track(ws, use_cache=False)
+    # Empty and missing videos.
+    demo.write_bytes(b"")
+    with pytest.raises(R2R2RError, match="empty"):
+        run_track(ws, use_cache=False)
+    demo.unlink()
+    with pytest.raises(R2R2RError, match="not found"):
+        run_track(ws, use_cache=False)
+    # The earlier good track/ is untouched by the failures.
+    assert (ws.track_dir / "track.npz").is_file() and good
