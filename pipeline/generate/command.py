@@ -54,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     kept = f", {result.resumed} kept from the interrupted run" if result.resumed else ""
     gaps = f"; {result.missing} requested episodes had no valid plan" if result.missing else ""
+    if result.engine is not None and result.engine.physics_passed is not None:
+        gaps += f"; physics check passed {result.engine.physics_passed}/{result.written}"
     print(
         f"wrote {result.written} episodes in {result.seconds:.1f} s ({result.demos_per_minute:.1f} demos/min){kept}; "
         f"{result.episodes} in {result.dataset}{gaps}"

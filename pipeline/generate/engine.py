@@ -27,8 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from ..errors import R2R2RError
-from ..export import RenderedEpisode
+from ..export import DatasetSpec, RenderedEpisode
+from ..export.physics import PhysicsResult, check_rendered_episode
 from ..progress import ProgressFn, report
 from ..render import EpisodeRenderer, RenderCancelled, RendererConfig, load_plan
 
@@ -36,11 +39,27 @@ STAGE = "generate"
 
 
 class EpisodeSink(Protocol):
-    """Where finished episodes go (``pipeline.export.DatasetWriter`` is one)."""
+    """Where finished episodes go (``pipeline.export.DatasetWriter`` is one).
+
+    With a physics check, ``write_episode`` is also given ``physics=<PhysicsResult>``.
+    """
 
     def done_episodes(self) -> set[int]: ...
 
     def write_episode(self, ep: RenderedEpisode) -> None: ...
+
+
+@dataclass(frozen=True, eq=False)
+class PhysicsCheck:
+    """The optional physics replay, run by the workers on each episode they render.
+
+    Attributes:
+        spec: The dataset schema (its ``kinematics`` gives the robot model).
+        meshes: Part id -> ``(vertices, faces)`` grasp mesh in the part frame.
+    """
+
+    spec: DatasetSpec
+    meshes: dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -58,6 +77,7 @@ class ShardResult:
 
     Attributes:
         episodes: The rendered episodes, in shard order.
+        physics: The physics check of each episode (None when not asked for).
         render_seconds: Wall time the worker spent on the shard (loading plans, rendering).
         setup_seconds: Time spent building the scene and renderer (0 when reused).
         peak_rss_bytes: The worker process's peak resident memory so far.
@@ -65,6 +85,7 @@ class ShardResult:
     """
 
     episodes: tuple[RenderedEpisode, ...]
+    physics: tuple[PhysicsResult | None, ...]
     render_seconds: float
     setup_seconds: float
     peak_rss_bytes: int
@@ -86,6 +107,7 @@ class EngineResult:
         frames: Frames written.
         peak_rss_bytes: Highest peak resident memory of any worker.
         workers: Worker processes that rendered at least one shard.
+        physics_passed: Episodes that passed the physics check (None when not run).
     """
 
     written: tuple[int, ...]
@@ -98,6 +120,7 @@ class EngineResult:
     frames: int
     peak_rss_bytes: int
     workers: int
+    physics_passed: int | None = None
 
     @property
     def demos_per_minute(self) -> float:
@@ -139,7 +162,10 @@ def _renderer_for(config: RendererConfig) -> tuple[EpisodeRenderer, float]:
 
 
 def render_shard(
-    config: RendererConfig, jobs: Sequence[EpisodeJob], cancel: Callable[[], bool] | None = None
+    config: RendererConfig,
+    jobs: Sequence[EpisodeJob],
+    cancel: Callable[[], bool] | None = None,
+    physics: PhysicsCheck | None = None,
 ) -> ShardResult:
     """Render a shard of episodes in this process (the worker's entry point).
 
@@ -153,13 +179,18 @@ def render_shard(
     episodes = tuple(
         renderer.render(load_plan(Path(job.plan)), seed=job.seed, cancel=cancel) for job in jobs
     )
+    checks: tuple[PhysicsResult | None, ...] = tuple(None for _ in episodes)
+    if physics is not None:
+        checks = tuple(check_rendered_episode(ep, physics.spec, physics.meshes) for ep in episodes)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    return ShardResult(episodes, time.perf_counter() - start, setup, int(peak), os.getpid())
+    return ShardResult(episodes, checks, time.perf_counter() - start, setup, int(peak), os.getpid())
 
 
-def _ray_render_shard(config: RendererConfig, jobs: Sequence[EpisodeJob]) -> ShardResult:
+def _ray_render_shard(
+    config: RendererConfig, jobs: Sequence[EpisodeJob], physics: PhysicsCheck | None
+) -> ShardResult:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    return render_shard(config, jobs)
+    return render_shard(config, jobs, physics=physics)
 
 
 # --------------------------------------------------------------------------- parent side
@@ -195,7 +226,8 @@ class _Collector:
     ) -> None:
         self.order = [j.index for j in jobs]
         self.pos = 0
-        self.ready: dict[int, RenderedEpisode] = {}
+        self.ready: dict[int, tuple[RenderedEpisode, PhysicsResult | None]] = {}
+        self.physics_passed = 0
         self.sink = sink
         self.progress = progress
         self.already = already
@@ -206,12 +238,16 @@ class _Collector:
         self.start = time.perf_counter()
 
     def add(self, result: ShardResult) -> None:
-        for ep in result.episodes:
-            self.ready[ep.index] = ep
+        for ep, check in zip(result.episodes, result.physics, strict=True):
+            self.ready[ep.index] = (ep, check)
         while self.pos < len(self.order) and self.order[self.pos] in self.ready:
-            ep = self.ready.pop(self.order[self.pos])
+            ep, check = self.ready.pop(self.order[self.pos])
             t0 = time.perf_counter()
-            self.sink.write_episode(ep)
+            if check is None:
+                self.sink.write_episode(ep)
+            else:
+                self.sink.write_episode(ep, physics=check)  # type: ignore[call-arg]
+                self.physics_passed += int(check.ok)
             self.write_seconds += time.perf_counter() - t0
             self.frames += ep.length
             self.written.append(ep.index)
@@ -251,6 +287,7 @@ def run_episodes(
     shard_size: int | None = None,
     progress: ProgressFn | None = None,
     cancel: threading.Event | None = None,
+    physics: PhysicsCheck | None = None,
 ) -> EngineResult:
     """Render ``jobs`` and write them to ``sink`` in order, skipping those it already has.
 
@@ -264,6 +301,7 @@ def run_episodes(
         shard_size: Episodes per shard (default: a few per worker, at most 4).
         progress: Receives ``generate`` progress events (episodes done of all episodes).
         cancel: Set it to stop; episodes written so far stay, nothing partial is written.
+        physics: Replay each episode with contacts in the workers (``generate.physics_check``).
     """
     start = time.perf_counter()
     done = sink.done_episodes()
@@ -277,8 +315,9 @@ def run_episodes(
         shards = shard_jobs(todo, workers, shard_size)
         run = _run_ray if ray is not None else _run_local
         cancelled = run(
-            config, shards, collector, stats, pids, workers=workers, address=ray, cancel=cancel
-        )
+            config, shards, collector, stats, pids,
+            workers=workers, address=ray, cancel=cancel, physics=physics,
+        )  # fmt: skip
     return EngineResult(
         written=tuple(collector.written),
         skipped=skipped,
@@ -290,6 +329,7 @@ def run_episodes(
         frames=collector.frames,
         peak_rss_bytes=stats.peak,
         workers=len(pids),
+        physics_passed=collector.physics_passed if physics is not None else None,
     )
 
 
@@ -307,6 +347,7 @@ def _run_local(
     workers: int,
     address: str | None,
     cancel: threading.Event | None,
+    physics: PhysicsCheck | None,
 ) -> bool:
     """Local worker processes; returns True when cancelled."""
     del address
@@ -328,7 +369,9 @@ def _run_local(
                 cancelled = True
                 break
             while next_shard < len(shards) and len(pending) < 2 * workers:
-                pending[pool.submit(render_shard, config, shards[next_shard])] = next_shard
+                pending[pool.submit(render_shard, config, shards[next_shard], None, physics)] = (
+                    next_shard
+                )
                 next_shard += 1
             ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
             for fut in ready:
@@ -386,6 +429,7 @@ def _run_ray(
     workers: int,
     address: str | None,
     cancel: threading.Event | None,
+    physics: PhysicsCheck | None,
 ) -> bool:
     """Ray tasks (one CPU each); returns True when cancelled."""
     import ray
@@ -394,6 +438,7 @@ def _run_ray(
     task = ray.remote(num_cpus=1, max_retries=2)(_ray_render_shard)
     in_flight = max(2, 2 * int(ray.cluster_resources().get("CPU", workers)))
     config_ref = ray.put(config)
+    physics_ref = ray.put(physics)
     pending: dict[Any, int] = {}
     finished: dict[int, ShardResult] = {}
     next_shard = next_done = 0
@@ -404,7 +449,7 @@ def _run_ray(
                 cancelled = True
                 break
             while next_shard < len(shards) and len(pending) < in_flight:
-                pending[task.remote(config_ref, shards[next_shard])] = next_shard
+                pending[task.remote(config_ref, shards[next_shard], physics_ref)] = next_shard
                 next_shard += 1
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
             for ref in ready:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from ..errors import R2R2RError
 from ..export import DatasetSpec, DatasetWriter, RobotKinematics, portable_mjcf
+from ..export.physics import load_part_meshes
 from ..progress import ProgressFn, report
 from ..render import (
     RendererConfig,
@@ -43,7 +44,7 @@ from ..task import (
     write_manifest,
 )
 from ..task._atomic import write_text_atomic
-from .engine import STAGE, EngineResult, EpisodeJob, run_episodes
+from .engine import STAGE, EngineResult, EpisodeJob, PhysicsCheck, run_episodes
 
 RUN_FILE = "generate_run.json"
 
@@ -63,6 +64,7 @@ class GenerateResult:
         cancelled: True when stopped early (run again to continue).
         up_to_date: True when the dataset was already fresh and nothing was done.
         engine: The engine's own figures (None when nothing ran).
+        writer_seconds: Time spent inside the dataset writer (episodes, checkpoints, close).
     """
 
     dataset: Path
@@ -75,6 +77,7 @@ class GenerateResult:
     cancelled: bool = False
     up_to_date: bool = False
     engine: EngineResult | None = None
+    writer_seconds: float = 0.0
 
 
 def _valid_plans(ws: Workspace, wanted: int) -> tuple[list[tuple[int, Path]], int]:
@@ -186,6 +189,9 @@ def run_generate(
     )
     jobs = [EpisodeJob(i, episode_seed(task.generate.seed, i), str(p)) for i, p in plans]
 
+    physics = None
+    if task.generate.physics_check:
+        physics = PhysicsCheck(spec, load_part_meshes(ws.assets_dir))
     writer = DatasetWriter.open(ws, spec, resume=resume, checkpoint_every=1)
     try:
         result = run_episodes(
@@ -197,6 +203,7 @@ def run_generate(
             shard_size=shard_size,
             progress=progress,
             cancel=cancel,
+            physics=physics,
         )
     except BaseException:
         writer.close(publish=False)
@@ -207,16 +214,19 @@ def run_generate(
         return GenerateResult(
             ws.root / "dataset.partial", done, len(result.written), len(result.skipped), missing,
             time.perf_counter() - start, result.demos_per_minute, cancelled=True, engine=result,
+            writer_seconds=writer.stats.seconds,
         )  # fmt: skip
     episodes = len(writer.done_episodes())
     writer.close()
     write_manifest(
         ws, STAGE, digest, episodes=episodes, missing=missing, cameras=list(spec.cameras),
         width=spec.width, height=spec.height, preset=config.scene.preset.name, seed=task.generate.seed,
+        physics_passed=result.physics_passed,
     )  # fmt: skip
     with contextlib.suppress(FileNotFoundError):
         os.unlink(_run_record(ws))
     return GenerateResult(
         ws.dataset_dir, episodes, len(result.written), len(result.skipped), missing,
         time.perf_counter() - start, result.demos_per_minute, engine=result,
+        writer_seconds=writer.stats.seconds,
     )  # fmt: skip

@@ -156,3 +156,16 @@ def test_no_valid_plan_is_a_user_error(tmp_path: Path) -> None:
     ws = make_workspace(tmp_path / "task", episodes=2, frames=8, size=32, rejected=(0, 1))
     with pytest.raises(R2R2RError, match="no valid plans"):
         run_generate(ws)
+
+
+@pytest.mark.slow
+def test_physics_check_is_recorded_with_each_episode(tmp_path: Path) -> None:
+    ws = make_workspace(tmp_path / "task", episodes=1, frames=8, size=32)
+    task = ws.load()
+    task.generate.physics_check = True
+    ws.save(task)
+    result = run_generate(ws, workers=1)
+    assert result.engine is not None and result.engine.physics_passed is not None
+    records = _records(ws.dataset_dir)
+    assert len(records) == 1 and records[0].physics is not None
+    assert set(records[0].physics) >= {"ok", "final_error_m"}
