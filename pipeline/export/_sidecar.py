@@ -68,7 +68,7 @@ class DatasetRecord(_Model):
     height: int
     width: int
     joint_names: list[str]
-    joint_limits: list[tuple[float, float] | None] | None
+    joint_limits: list[tuple[float | None, float | None] | None] | None
     gripper_joints: list[str]
     n_eef: int
     part_ids: list[str]

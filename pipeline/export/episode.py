@@ -33,7 +33,7 @@ class DatasetSpec:
             ``"eef_absolute"`` or ``"eef_delta"`` (xyz + 6D rotation + gripper per
             end-effector; the delta is to the next step, in the world frame).
         robot: Robot name, as in ``task.json`` ``plan.robot.name``.
-        joint_limits: ``(lo, hi)`` per joint (rad or m; None for an unlimited joint),
+        joint_limits: ``(lo, hi)`` per joint (rad or m; None or infinite bounds where unlimited),
             stored in the dataset so ``r2r2r validate`` does not need the robot model;
             None reads them from ``kinematics``' MJCF when the writer opens.
         kinematics: The robot model for forward kinematics (validate, physics check);

@@ -292,7 +292,9 @@ def _check_episode(
         excess = np.zeros_like(state)
         for j, lim in enumerate(record.joint_limits):
             if lim is not None:
-                excess[:, j] = np.maximum(lim[0] - state[:, j], state[:, j] - lim[1]).clip(min=0.0)
+                lo = -np.inf if lim[0] is None else lim[0]
+                hi = np.inf if lim[1] is None else lim[1]
+                excess[:, j] = np.maximum(lo - state[:, j], state[:, j] - hi).clip(min=0.0)
         metrics["limit_excess"] = float(excess.max())
         for j in np.flatnonzero(excess.max(axis=0) > tol.joint_limit):
             frames = _runs(excess[:, j] > tol.joint_limit)

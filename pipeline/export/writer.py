@@ -110,14 +110,21 @@ def lerobot_features(spec: DatasetSpec) -> dict[str, dict[str, Any]]:
     return feats
 
 
-def _joint_limits(spec: DatasetSpec) -> list[tuple[float, float] | None] | None:
+def _bound(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def _joint_limits(spec: DatasetSpec) -> list[tuple[float | None, float | None] | None] | None:
+    """Per joint ``(lo, hi)``; an infinite bound is stored as None (JSON has no infinity)."""
     if spec.joint_limits is not None:
-        return [
-            None if lim is None else (float(lim[0]), float(lim[1])) for lim in spec.joint_limits
-        ]
+        out: list[tuple[float | None, float | None] | None] = []
+        for lim in spec.joint_limits:
+            pair = None if lim is None else (_bound(lim[0]), _bound(lim[1]))
+            out.append(None if pair is None or pair == (None, None) else pair)
+        return out
     if spec.kinematics is None:
         return None
-    return joint_limits_from_mjcf(spec.kinematics.mjcf, spec.joint_names)
+    return list(joint_limits_from_mjcf(spec.kinematics.mjcf, spec.joint_names) or []) or None
 
 
 def _record_for(spec: DatasetSpec) -> sc.DatasetRecord:

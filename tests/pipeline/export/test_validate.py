@@ -2,53 +2,21 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 
 from pipeline.errors import R2R2RError
 from pipeline.export import DatasetSpec, DatasetWriter, RenderedEpisode
 from pipeline.export.validate import validate_dataset
 
+from ._damage import edit_episode, set_vector
 from .conftest import new_workspace
 
 pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
-
-
-def _edit_episode(root: Path, episode: int, edit: Callable[[pd.DataFrame], pd.DataFrame]) -> None:
-    """Apply ``edit`` to the rows of one episode in whichever data file holds it."""
-    for path in sorted((root / "data").rglob("*.parquet")):
-        table = pq.read_table(path)
-        df = table.to_pandas()
-        mask = df["episode_index"] == episode
-        if not mask.any():
-            continue
-        edited = edit(df[mask].copy())
-        out = pd.concat(
-            [df[~mask & (df.index < mask.idxmax())], edited, df[~mask & (df.index > mask.idxmax())]]
-        )
-        pq.write_table(pa.Table.from_pandas(out, schema=table.schema, preserve_index=False), path)
-        return
-    raise AssertionError(f"episode {episode} not found")
-
-
-def _set_vector(
-    df: pd.DataFrame, column: str, frames: slice, col: int, value: float
-) -> pd.DataFrame:
-    vals = np.stack(df[column].to_numpy()).astype(np.float32)
-    if vals.ndim == 1:  # LeRobot stores shape-(1,) features as scalars
-        vals[frames] = value
-        df[column] = vals
-    else:
-        vals[frames, col] = value
-        df[column] = list(vals)
-    return df
 
 
 def test_good_dataset_passes(dataset: Path) -> None:
@@ -65,15 +33,13 @@ def test_good_dataset_passes(dataset: Path) -> None:
 
 def test_each_damaged_episode_is_named(dataset_copy: Path) -> None:
     # Episode 0: joint4 past its upper limit (-0.0698 rad) for three frames.
-    _edit_episode(
-        dataset_copy, 0, lambda df: _set_vector(df, "observation.state", slice(5, 8), 3, 0.3)
+    edit_episode(
+        dataset_copy, 0, lambda df: set_vector(df, "observation.state", slice(5, 8), 3, 0.3)
     )
     # Episode 1: one frame dropped mid-episode.
-    _edit_episode(dataset_copy, 1, lambda df: df.drop(df.index[15]))
+    edit_episode(dataset_copy, 1, lambda df: df.drop(df.index[15]))
     # Episode 2: the gripper released in the middle of transport (frames 14..24 carry the cube).
-    _edit_episode(
-        dataset_copy, 2, lambda df: _set_vector(df, "r2r2r.gripper", slice(16, 19), 0, 0.0)
-    )
+    edit_episode(dataset_copy, 2, lambda df: set_vector(df, "r2r2r.gripper", slice(16, 19), 0, 0.0))
 
     report = validate_dataset(dataset_copy)
     assert not report.ok
@@ -93,7 +59,7 @@ def test_part_slipping_in_the_grasp_is_caught(dataset_copy: Path) -> None:
         df["r2r2r.part_poses"] = list(vals)
         return df
 
-    _edit_episode(dataset_copy, 1, slip)
+    edit_episode(dataset_copy, 1, slip)
     report = validate_dataset(dataset_copy)
     assert report.bad_episodes == [1]
     assert "drifts 20.0 mm" in report.episodes[1].problems[0]
@@ -101,8 +67,8 @@ def test_part_slipping_in_the_grasp_is_caught(dataset_copy: Path) -> None:
 
 def test_table_penetration_is_caught(dataset_copy: Path) -> None:
     # Shoulder pitched far forward: the arm sweeps through the table top.
-    _edit_episode(
-        dataset_copy, 2, lambda df: _set_vector(df, "observation.state", slice(2, 4), 1, 1.7)
+    edit_episode(
+        dataset_copy, 2, lambda df: set_vector(df, "observation.state", slice(2, 4), 1, 1.7)
     )
     report = validate_dataset(dataset_copy)
     assert report.bad_episodes == [2]
