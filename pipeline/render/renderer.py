@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ..errors import R2R2RError
 from ..export import RenderedEpisode
 from ..geometry import poses
 from ..task.sections import Randomisation
@@ -78,6 +79,15 @@ class EpisodeRenderer:
         self._cameras = tuple(self.scene.camera_ids.items())
 
     @property
+    def gl_renderer(self) -> str:
+        """The OpenGL renderer drawing the frames (a GPU's name, or ``llvmpipe`` on a CPU)."""
+        from OpenGL import GL
+
+        self._gl._gl_context.make_current()  # type: ignore[union-attr]
+        name = GL.glGetString(GL.GL_RENDERER)
+        return name.decode() if isinstance(name, bytes) else str(name)
+
+    @property
     def camera_names(self) -> tuple[str, ...]:
         """Rendered cameras, in dataset order."""
         return tuple(n for n, _ in self._cameras)
@@ -128,7 +138,7 @@ class EpisodeRenderer:
         """
         sc = self.scene
         q = traj.qpos if qpos is None else qpos
-        adr = sc.qpos_addresses(traj.joint_names)
+        adr = self._addresses(traj)
         h, w = self.config.scene.height, self.config.scene.width
         images = {name: np.empty((traj.length, h, w, 3), np.uint8) for name, _ in self._cameras}
         for t in range(traj.length):
@@ -209,12 +219,25 @@ class EpisodeRenderer:
             grasped=grasped_parts(traj),
         )
 
+    def _addresses(self, traj: Trajectory) -> np.ndarray:
+        """``qpos`` addresses of the plan's joints; a plan for another robot or scene is refused."""
+        sc = self.scene
+        unknown = [p for p in traj.part_ids if p not in sc.mocap]
+        if unknown:
+            raise R2R2RError(
+                f"plan {traj.index} moves parts {unknown} the scene lacks; run 'r2r2r plan' again"
+            )
+        try:
+            return sc.qpos_addresses(traj.joint_names)
+        except KeyError as exc:
+            raise R2R2RError(
+                f"plan {traj.index} does not fit the robot model ({exc.args[0]}); run 'r2r2r plan' again"
+            ) from None
+
     def _eef_offsets(self, traj: Trajectory) -> np.ndarray:
         """``(E, 7)`` ``T_body_eef``: the planned EE at frame 0 relative to its body there."""
         sc = self.scene
-        sc.set_frame(
-            sc.qpos_addresses(traj.joint_names), traj.qpos[0], traj.T_world_part[0], traj.part_ids
-        )
+        sc.set_frame(self._addresses(traj), traj.qpos[0], traj.T_world_part[0], traj.part_ids)
         return np.stack(
             [
                 poses.compose(poses.invert(sc.body_pose(body)), traj.T_world_eef[0, e])

@@ -157,3 +157,22 @@ def test_high_quality_draws_the_full_meshes(ws: Workspace, trajs: list[Trajector
     assert cfg.robot_meshes == () and cfg.preset.shadows
     low = scene_config(ws, ws.load(), trajs[0])
     assert len(low.robot_meshes) > 50
+
+
+def test_a_plan_for_another_robot_is_a_user_error(
+    renderer: EpisodeRenderer, trajs: list[Trajectory]
+) -> None:
+    from dataclasses import replace
+
+    from pipeline.errors import R2R2RError
+
+    wrong = replace(trajs[0], joint_names=("shoulder", *trajs[0].joint_names[1:]))
+    with pytest.raises(R2R2RError, match="robot model"):
+        renderer.render(wrong, seed=1)
+    ghost = replace(trajs[0], part_ids=("cube", "ghost"))
+    with pytest.raises(R2R2RError, match="ghost"):
+        renderer.render(ghost, seed=1)
+
+
+def test_reports_which_opengl_renderer_draws(renderer: EpisodeRenderer) -> None:
+    assert renderer.gl_renderer  # "llvmpipe (...)" on a CPU, the GPU's name elsewhere
