@@ -192,7 +192,9 @@ def run_generate(
     physics = None
     if task.generate.physics_check:
         physics = PhysicsCheck(spec, load_part_meshes(ws.assets_dir))
-    writer = DatasetWriter.open(ws, spec, resume=resume, checkpoint_every=1)
+    writer = DatasetWriter.open(
+        ws, spec, resume=resume, checkpoint_every=task.generate.checkpoint_every
+    )
     try:
         result = run_episodes(
             config,

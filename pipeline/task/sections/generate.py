@@ -10,10 +10,16 @@ from ._base import StrictModel
 
 
 class GenerateSettings(StrictModel):
-    """How many episodes, on what, written how."""
+    """How many episodes, on what, written how.
+
+    ``checkpoint_every``: episodes between crash-safe commits of the dataset. 1 (the
+    default) means a killed run loses no finished episode; larger values write faster
+    and a killed run redoes at most that many minus one.
+    """
 
     episodes: Annotated[int, Field(ge=1, le=1_000_000)] = 100
     workers: Annotated[int, Field(ge=1, le=1024)] = 2
     seed: int = 0
     action: Literal["joint", "eef_absolute", "eef_delta"] = "joint"
     physics_check: bool = False
+    checkpoint_every: Annotated[int, Field(ge=1, le=10_000)] = 1
