@@ -1,1 +1,15 @@
 """``r2r2r reconstruct``: scan photos or video -> metric, table-aligned part assets."""
+
+from .groups import Hierarchy, PartDraft, apply_edits, build_hierarchy, cut, parts_at
+from .stage import ReconstructResult, run_reconstruct
+
+__all__ = [
+    "Hierarchy",
+    "PartDraft",
+    "ReconstructResult",
+    "apply_edits",
+    "build_hierarchy",
+    "cut",
+    "parts_at",
+    "run_reconstruct",
+]

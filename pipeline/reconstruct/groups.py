@@ -1,0 +1,316 @@
+"""Part groups, GARField-like: one hierarchy over the object points, cut by one scale.
+
+Points are pooled into supervoxels (the leaves). Supervoxels that touch form
+objects: objects join only at scale 1. Inside an object, neighbouring
+supervoxels are linked by a dissimilarity ``w`` (colour difference in CIELAB
+and surface creases, concave ones weighing more), and single linkage over
+the minimum spanning tree gives the tree: two regions join at scale
+``w / (1 + w)``, so a boundary made only of edges at least ``w`` apart survives
+every cut below that scale. ``cut_scale`` 0.5 splits where ``w`` is about 1:
+a CIELAB difference of :data:`COLOUR_UNIT` or a concave crease of
+:data:`CREASE_UNIT_DEG`. :func:`cut` is pure and takes milliseconds, so the
+app's slider can call it live; :func:`apply_edits` re-applies the user's
+merge/split/rename/assign edits on top of a cut.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.spatial import cKDTree
+
+from ..errors import R2R2RError
+from ..task.sections.reconstruct import PartEdit
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+SUPERVOXELS_PER_DIAGONAL = 40
+COLOUR_UNIT = 30.0
+CREASE_UNIT_DEG = 50.0
+MIN_PART_FRACTION = 0.03
+
+
+@dataclass(frozen=True)
+class Hierarchy:
+    """A binary merge tree over supervoxel leaves.
+
+    Node ``k < leaves`` is a leaf; node ``leaves + m`` is merge ``m`` of
+    ``children[m]`` at ``scale[leaves + m]`` (non-decreasing in ``m``).
+
+    Attributes:
+        leaves: Number of supervoxels.
+        point_leaf: ``(N,)`` leaf of each point.
+        leaf_object: ``(leaves,)`` object (connected component) of each leaf.
+        children: ``(M, 2)`` the two nodes each merge joins.
+        scale: ``(leaves + M,)`` scale of each node (0 for leaves).
+        size: ``(leaves + M,)`` points under each node.
+    """
+
+    leaves: int
+    point_leaf: I64
+    leaf_object: I64
+    children: I64
+    scale: F64
+    size: I64
+
+    @property
+    def nodes(self) -> int:
+        return self.leaves + len(self.children)
+
+    def parent(self) -> I64:
+        """``(nodes,)`` parent node of each node (-1 for roots)."""
+        par = np.full(self.nodes, -1, np.int64)
+        for m, (a, b) in enumerate(self.children):
+            par[a] = par[b] = self.leaves + m
+        return par
+
+    def leaves_under(self, node: int) -> I64:
+        """Leaves below ``node``."""
+        stack, out = [node], []
+        while stack:
+            k = stack.pop()
+            if k < self.leaves:
+                out.append(k)
+            else:
+                stack.extend(self.children[k - self.leaves].tolist())
+        return np.array(sorted(out), np.int64)
+
+
+def _lab(rgb: npt.NDArray[np.uint8]) -> F64:
+    lab = cv2.cvtColor(np.asarray(rgb, np.uint8).reshape(-1, 1, 3), cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+    return lab * np.array([100.0 / 255.0, 1.0, 1.0]) - np.array([0.0, 128.0, 128.0])
+
+
+def build_hierarchy(xyz: F64, rgb: npt.NDArray[np.uint8], normal: F64) -> Hierarchy:
+    """The group tree of ``(N, 3)`` object points (table and background removed), metres.
+
+    Raises:
+        R2R2RError: when there are no points.
+    """
+    if len(xyz) == 0:
+        raise R2R2RError("no object points to group (step: part groups); scan the objects from closer")
+    xyz = np.asarray(xyz, np.float64)
+    diag = float(np.linalg.norm(xyz.max(0) - xyz.min(0))) or 1.0
+    sv = diag / SUPERVOXELS_PER_DIAGONAL
+    keys = np.floor((xyz - xyz.min(0)) / sv).astype(np.int64)
+    _, point_leaf, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    point_leaf = point_leaf.reshape(-1)
+    n = len(counts)
+    centre = np.zeros((n, 3))
+    np.add.at(centre, point_leaf, xyz)
+    centre /= counts[:, None]
+    lab = np.zeros((n, 3))
+    np.add.at(lab, point_leaf, _lab(rgb))
+    lab /= counts[:, None]
+    nrm = np.zeros((n, 3))
+    np.add.at(nrm, point_leaf, np.asarray(normal, np.float64))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
+
+    pairs = cKDTree(centre).query_pairs(1.9 * sv, output_type="ndarray")
+    a, b = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    n_obj, leaf_object = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False)
+    colour = np.linalg.norm(lab[a] - lab[b], axis=1) / COLOUR_UNIT
+    angle = np.degrees(np.arccos(np.clip(np.sum(nrm[a] * nrm[b], axis=1), -1.0, 1.0)))
+    # Concave where the normals turn towards each other along the edge (LCCP's test).
+    concave = np.sum((nrm[a] - nrm[b]) * (centre[a] - centre[b]), axis=1) < 0
+    crease = angle / CREASE_UNIT_DEG * np.where(concave, 1.0, 0.35)
+    w = np.maximum(colour, crease) + 1e-9
+    mst = minimum_spanning_tree(coo_matrix((w, (a, b)), shape=(n, n))).tocoo()
+    order = np.argsort(mst.data, kind="stable")
+    edges = [(float(mst.data[k]), int(mst.row[k]), int(mst.col[k])) for k in order]
+
+    parent = np.arange(n)
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = int(parent[x])
+        return x
+
+    node_of = np.arange(n)
+    children: list[tuple[int, int]] = []
+    scales = [0.0] * n
+    sizes = counts.astype(np.int64).tolist()
+    for weight, i, j in edges:
+        ri, rj = find(i), find(j)
+        if ri == rj:
+            continue
+        children.append((int(node_of[ri]), int(node_of[rj])))
+        scales.append(max(weight / (1.0 + weight), scales[node_of[ri]], scales[node_of[rj]]))
+        sizes.append(sizes[node_of[ri]] + sizes[node_of[rj]])
+        parent[rj] = ri
+        node_of[ri] = n + len(children) - 1
+    # Objects join last, at scale 1 (a cut below 1 never joins separate objects).
+    roots = sorted({int(node_of[find(i)]) for i in range(n)}, key=lambda k: -sizes[k])
+    while len(roots) > 1:
+        x, y = roots.pop(0), roots.pop(0)
+        children.append((x, y))
+        scales.append(1.0)
+        sizes.append(sizes[x] + sizes[y])
+        roots.insert(0, n + len(children) - 1)
+    del n_obj
+    return Hierarchy(
+        leaves=n,
+        point_leaf=point_leaf.astype(np.int64),
+        leaf_object=np.asarray(leaf_object, np.int64),
+        children=np.asarray(children, np.int64).reshape(-1, 2),
+        scale=np.asarray(scales, np.float64),
+        size=np.asarray(sizes, np.int64),
+    )
+
+
+def cut(h: Hierarchy, scale: float) -> I64:
+    """The groups at ``scale``: the nodes that are roots once merges above ``scale`` are undone.
+
+    Returns:
+        ``(G,)`` node ids, largest first. A scale of 1 gives whole objects
+        (and below 1 never joins two objects); 0 gives the supervoxels.
+    """
+    s = min(float(scale), 1.0 - 1e-9)
+    keep = np.ones(h.nodes, bool)
+    for m, (a, b) in enumerate(h.children):
+        if h.scale[h.leaves + m] <= s:
+            keep[a] = keep[b] = False
+        else:
+            keep[h.leaves + m] = False
+    groups = np.flatnonzero(keep)
+    return groups[np.argsort(-h.size[groups], kind="stable")]
+
+
+@dataclass
+class PartDraft:
+    """A part being assembled from groups (mutable while edits are applied)."""
+
+    name: str
+    role: str
+    nodes: list[int]
+    leaves: set[int] = field(default_factory=set)
+
+
+def _node(token: str, h: Hierarchy) -> int:
+    try:
+        k = int(token.removeprefix("g"))
+    except ValueError:
+        k = -1
+    if not 0 <= k < h.nodes:
+        raise R2R2RError(f"task.reconstruct.part_edits names group '{token}', which the hierarchy lacks; use ids from assets/hierarchy.json")
+    return k
+
+
+def group_id(node: int) -> str:
+    """The id a node has in ``hierarchy.json`` and ``parts.json``."""
+    return f"g{node}"
+
+
+def parts_at(h: Hierarchy, scale: float) -> list[PartDraft]:
+    """One draft per group of the cut; groups under :data:`MIN_PART_FRACTION` of their object join its largest part."""
+    groups = cut(h, scale)
+    obj_points = np.zeros(int(h.leaf_object.max()) + 1, np.int64)
+    np.add.at(obj_points, h.leaf_object, h.size[: h.leaves])
+    drafts: list[PartDraft] = []
+    big_of_object: dict[int, PartDraft] = {}
+    for g in groups:
+        leaves = h.leaves_under(int(g))
+        obj = int(h.leaf_object[leaves[0]])
+        if int(h.size[g]) < MIN_PART_FRACTION * obj_points[obj] and obj in big_of_object:
+            big_of_object[obj].leaves.update(leaves.tolist())
+            continue
+        d = PartDraft(name="", role="part", nodes=[int(g)], leaves=set(leaves.tolist()))
+        drafts.append(d)
+        big_of_object.setdefault(obj, d)
+    for i, d in enumerate(drafts):
+        d.name = f"part_{i}"
+    return drafts
+
+
+def apply_edits(h: Hierarchy, drafts: list[PartDraft], edits: Sequence[PartEdit]) -> list[PartDraft]:
+    """Re-apply the user's edits, in order, to the parts of a cut.
+
+    ``merge``: the parts holding the named groups become one. ``split``: the
+    part holding the group is split at that group (a part's own root group
+    splits into its two children). ``rename``: sets the name. ``assign``:
+    sets the role (``table``/``background`` parts get no meshes).
+
+    Raises:
+        R2R2RError: for an unknown group id or an edit missing its name/role.
+    """
+    parts = [PartDraft(d.name, d.role, list(d.nodes), set(d.leaves)) for d in drafts]
+
+    def holder(node: int) -> PartDraft:
+        leaves = set(h.leaves_under(node).tolist())
+        best = max(parts, key=lambda p: len(p.leaves & leaves))
+        if not best.leaves & leaves:
+            raise R2R2RError(f"group '{group_id(node)}' is in no part at this cut scale; edit another group")
+        return best
+
+    for e in edits:
+        nodes = [_node(t, h) for t in e.groups]
+        if e.op == "merge":
+            targets: list[PartDraft] = []
+            for k in nodes:
+                p = holder(k)
+                if p not in targets:
+                    targets.append(p)
+            first = targets[0]
+            for p in targets[1:]:
+                first.leaves |= p.leaves
+                first.nodes += p.nodes
+                parts.remove(p)
+            if e.name:
+                first.name = e.name
+        elif e.op == "split":
+            k = nodes[0]
+            p = holder(k)
+            inside = set(h.leaves_under(k).tolist()) & p.leaves
+            if inside == p.leaves and k >= h.leaves:
+                a, b = (int(c) for c in h.children[k - h.leaves])
+                inside = set(h.leaves_under(a).tolist()) & p.leaves
+                k = a
+            rest = p.leaves - inside
+            if not rest or not inside:
+                continue
+            p.leaves = rest
+            parts.insert(parts.index(p) + 1, PartDraft(e.name or f"{p.name}_split", p.role, [k], inside))
+        elif e.op == "rename":
+            if not e.name:
+                raise R2R2RError("a 'rename' part edit needs a name; add one")
+            holder(nodes[0]).name = e.name
+        else:
+            if e.role is None:
+                raise R2R2RError("an 'assign' part edit needs a role (part, table or background); add one")
+            for k in nodes:
+                holder(k).role = e.role
+    return parts
+
+
+def part_labels(h: Hierarchy, parts: Sequence[PartDraft]) -> I64:
+    """``(N,)`` index into ``parts`` of each point (-1 where its part is table/background)."""
+    leaf_part = np.full(h.leaves, -1, np.int64)
+    for i, p in enumerate(parts):
+        if p.role == "part":
+            leaf_part[list(p.leaves)] = i
+    return leaf_part[h.point_leaf]
+
+
+def hierarchy_json(h: Hierarchy, cut_scale: float) -> dict[str, object]:
+    """The ``hierarchy.json`` document (see docs/formats.md)."""
+    par = h.parent()
+    groups = []
+    for k in range(h.nodes):
+        kids = [] if k < h.leaves else [group_id(int(c)) for c in h.children[k - h.leaves]]
+        groups.append(
+            {
+                "id": group_id(k),
+                "parent": group_id(int(par[k])) if par[k] >= 0 else None,
+                "scale": round(float(h.scale[k]), 6),
+                "points": int(h.size[k]),
+                "children": kids,
+            }
+        )
+    return {"groups": groups, "cut_scale": cut_scale}

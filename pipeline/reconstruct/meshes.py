@@ -1,0 +1,229 @@
+"""Per-part assets: a textured render mesh and a coarse grasp mesh.
+
+The render mesh is the part's piece of the fused surface, decimated to the
+triangle budget (fast-simplification), unwrapped with xatlas and textured by
+baking the scan photos: each texel's surface point is looked up in every
+photo that sees it unoccluded (open3d ray casting), weighted by how squarely
+the photo faces it. The grasp mesh is the same surface decimated further and
+Taubin-smoothed, with consistent outward winding. Both are written in the
+part frame (origin at the part's centroid, world axes), OBJ + MTL + PNG, which
+MuJoCo loads directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import fast_simplification
+import numpy as np
+import numpy.typing as npt
+import open3d as o3d
+import trimesh
+import xatlas
+from PIL import Image
+from scipy import ndimage
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+FACING_POWER = 4.0
+
+
+@dataclass(frozen=True)
+class View:
+    """One undistorted scan photo.
+
+    Attributes:
+        image: ``(H, W, 3)`` RGB uint8, undistorted.
+        K: ``(3, 3)`` pinhole intrinsics.
+        T_cam_world: ``(4, 4)`` world-to-camera (OpenCV), metres.
+    """
+
+    image: npt.NDArray[np.uint8]
+    K: F64
+    T_cam_world: F64
+
+
+def decimate(vertices: F64, faces: I64, triangles: int) -> tuple[F64, I64]:
+    """At most ``triangles`` triangles (quadric decimation by fast-simplification)."""
+    if len(faces) <= triangles:
+        return vertices, faces
+    v, f = fast_simplification.simplify(
+        np.asarray(vertices, np.float32), np.asarray(faces, np.int32), target_reduction=1.0 - triangles / len(faces)
+    )
+    return np.asarray(v, np.float64), np.asarray(f, np.int64)
+
+
+def submesh(mesh: o3d.geometry.TriangleMesh, vertex_label: I64, label: int) -> tuple[F64, I64]:
+    """The triangles whose vertices are mostly ``label``, with their own vertices."""
+    tri = np.asarray(mesh.triangles)
+    votes = (vertex_label[tri] == label).sum(1)
+    faces = tri[votes >= 2]
+    used, inverse = np.unique(faces, return_inverse=True)
+    return np.asarray(mesh.vertices)[used], inverse.reshape(-1, 3).astype(np.int64)
+
+
+def sample(image: npt.NDArray[np.uint8], x: F64, y: F64) -> F64:
+    """Bilinear colours of ``image`` at pixel coordinates ``(x, y)`` (``(N,)`` each); ``(N, C)``."""
+    n = len(x)
+    cols = 1024
+    rows = max(1, -(-n // cols))
+    pad = rows * cols - n
+    mx = np.r_[x, np.zeros(pad)].astype(np.float32).reshape(rows, cols)
+    my = np.r_[y, np.zeros(pad)].astype(np.float32).reshape(rows, cols)
+    out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.asarray(out, np.float64).reshape(rows * cols, -1)[:n]
+
+
+def _texel_surface(uv: F64, faces: I64, size: int) -> tuple[I64, I64, F64]:
+    """Which triangle and barycentric coordinates cover each texel (rays cast onto the flat UV mesh)."""
+    flat = np.c_[uv * size, np.zeros(len(uv))].astype(np.float32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(flat), o3d.core.Tensor(faces.astype(np.uint32)))
+    ys, xs = np.mgrid[0:size, 0:size]
+    origins = np.c_[xs.ravel() + 0.5, ys.ravel() + 0.5, np.ones(size * size)]
+    rays = np.c_[origins, np.zeros((size * size, 2)), -np.ones(size * size)].astype(np.float32)
+    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    prim = hit["primitive_ids"].numpy().astype(np.int64)
+    bary = hit["primitive_uvs"].numpy().astype(np.float64)
+    ok = np.isfinite(hit["t_hit"].numpy())
+    texel = np.flatnonzero(ok)
+    return texel, prim[ok], bary[ok]
+
+
+def bake_texture(
+    vertices: F64,
+    faces: I64,
+    uv: F64,
+    views: list[View],
+    occluders: o3d.t.geometry.RaycastingScene,
+    size: int,
+) -> npt.NDArray[np.uint8]:
+    """A ``(size, size, 3)`` RGB texture for a mesh with per-vertex ``uv`` in [0, 1].
+
+    Texel colour = mean of the photos that see its surface point unoccluded,
+    weighted by ``cos(angle)^FACING_POWER``; texels outside the charts take
+    the nearest chart colour (no dark seams when mip-mapped).
+    """
+    texel, prim, bary = _texel_surface(uv, faces, size)
+    tri = faces[prim]
+    w0 = 1.0 - bary[:, 0] - bary[:, 1]
+    p = w0[:, None] * vertices[tri[:, 0]] + bary[:, :1] * vertices[tri[:, 1]] + bary[:, 1:] * vertices[tri[:, 2]]
+    e1 = vertices[tri[:, 1]] - vertices[tri[:, 0]]
+    e2 = vertices[tri[:, 2]] - vertices[tri[:, 0]]
+    n = np.cross(e1, e2)
+    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
+    acc = np.zeros((len(p), 3))
+    wsum = np.zeros(len(p))
+    for view in views:
+        R, t = view.T_cam_world[:3, :3], view.T_cam_world[:3, 3]
+        centre = -R.T @ t
+        to_cam = centre - p
+        dist = np.linalg.norm(to_cam, axis=1)
+        cos = np.abs(np.sum(n * to_cam, axis=1)) / np.maximum(dist, 1e-12)
+        pc = p @ R.T + t
+        z = pc[:, 2]
+        u = view.K[0, 0] * pc[:, 0] / np.maximum(z, 1e-9) + view.K[0, 2]
+        v = view.K[1, 1] * pc[:, 1] / np.maximum(z, 1e-9) + view.K[1, 2]
+        h, w = view.image.shape[:2]
+        cand = np.flatnonzero((z > 0) & (cos > 0.15) & (u >= 0) & (u < w - 1) & (v >= 0) & (v < h - 1))
+        if len(cand) == 0:
+            continue
+        d = to_cam[cand] / dist[cand, None]
+        rays = np.c_[np.broadcast_to(centre, (len(cand), 3)), -d].astype(np.float32)
+        t_hit = occluders.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        seen = cand[t_hit >= dist[cand] - 0.004 - 0.01 * dist[cand]]
+        if len(seen) == 0:
+            continue
+        colour = sample(view.image, u[seen], v[seen])
+        wt = cos[seen] ** FACING_POWER
+        acc[seen] += wt[:, None] * colour
+        wsum[seen] += wt
+    tex = np.zeros((size * size, 3), np.float64)
+    filled = np.zeros(size * size, bool)
+    good = wsum > 0
+    tex[texel[good]] = acc[good] / wsum[good, None]
+    filled[texel[good]] = True
+    tex = tex.reshape(size, size, 3)
+    if filled.any():
+        _, (iy, ix) = ndimage.distance_transform_edt(~filled.reshape(size, size), return_indices=True)
+        tex = tex[iy, ix]
+    return np.clip(np.round(tex), 0, 255).astype(np.uint8)
+
+
+def texture_size(triangles: int) -> int:
+    """Texture side in pixels: more triangles, more texels (256 to 1024)."""
+    return int(np.clip(2 ** np.ceil(np.log2(np.sqrt(triangles) * 4)), 256, 1024))
+
+
+def write_render_mesh(folder: Path, vertices: F64, faces: I64, uv: F64, texture: npt.NDArray[np.uint8]) -> None:
+    """``render.obj`` + ``render.mtl`` + ``texture.png`` (vertices in the part frame)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    material = trimesh.visual.material.SimpleMaterial(
+        image=Image.fromarray(texture), name="texture", diffuse=[255, 255, 255, 255], ambient=[255, 255, 255, 255]
+    )
+    # OBJ's v axis points up; image rows point down.
+    uv_obj = np.c_[uv[:, 0], 1.0 - uv[:, 1]]
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    mesh.visual = trimesh.visual.TextureVisuals(uv=uv_obj, material=material)
+    out = trimesh.exchange.obj.export_obj(
+        mesh, include_texture=True, return_texture=True, mtl_name="render.mtl", include_normals=False
+    )
+    text, files = out  # type: ignore[misc]
+    (folder / "render.obj").write_text(text)
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+
+
+def render_asset(
+    vertices: F64,
+    faces: I64,
+    triangles: int,
+    views: list[View],
+    occluders: o3d.t.geometry.RaycastingScene,
+) -> tuple[F64, I64, F64, npt.NDArray[np.uint8]]:
+    """Decimate, unwrap and bake one part: ``(vertices, faces, uv, texture)`` in the world frame."""
+    v, f = decimate(vertices, faces, triangles)
+    vmap, idx, uv = xatlas.parametrize(v.astype(np.float32), f.astype(np.uint32))
+    v2 = v[np.asarray(vmap, np.int64)]
+    f2 = np.asarray(idx, np.int64)
+    uv2 = np.asarray(uv, np.float64)
+    size = texture_size(len(f2))
+    tex = bake_texture(v2, f2, uv2, views, occluders, size)
+    return v2, f2, uv2, tex
+
+
+def grasp_mesh(vertices: F64, faces: I64, triangles: int) -> trimesh.Trimesh:
+    """Coarse, smooth, consistently wound surface for grasp sampling."""
+    v, f = decimate(vertices, faces, triangles)
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32)))
+    m = m.filter_smooth_taubin(number_of_iterations=10)
+    m.remove_degenerate_triangles()
+    m.remove_unreferenced_vertices()
+    out = trimesh.Trimesh(np.asarray(m.vertices), np.asarray(m.triangles), process=True)
+    trimesh.repair.fix_normals(out, multibody=True)
+    return out
+
+
+def render_views(
+    mesh_v: F64, mesh_f: I64, uv: F64, texture: npt.NDArray[np.uint8], K: F64, T_cam_world: F64, width: int, height: int
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_]]:
+    """Ray-cast render of a textured mesh from one camera: ``(image RGB, mask)`` (for evaluation)."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(mesh_v.astype(np.float32)), o3d.core.Tensor(mesh_f.astype(np.uint32)))
+    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+        o3d.core.Tensor(K), o3d.core.Tensor(T_cam_world), width, height
+    )
+    hit = scene.cast_rays(rays)
+    ok = np.isfinite(hit["t_hit"].numpy())
+    prim = hit["primitive_ids"].numpy().astype(np.int64)
+    bary = hit["primitive_uvs"].numpy().astype(np.float64)
+    out = np.zeros((height, width, 3), np.uint8)
+    tri = mesh_f[prim[ok]]
+    b = bary[ok]
+    w0 = 1.0 - b[:, 0] - b[:, 1]
+    t = w0[:, None] * uv[tri[:, 0]] + b[:, :1] * uv[tri[:, 1]] + b[:, 1:] * uv[tri[:, 2]]
+    s = texture.shape[0]
+    out[ok] = np.clip(np.round(sample(texture, t[:, 0] * s - 0.5, t[:, 1] * s - 0.5)), 0, 255).astype(np.uint8)
+    return out, ok
