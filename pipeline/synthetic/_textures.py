@@ -39,9 +39,11 @@ def _palette_map(field: np.ndarray, palette: Sequence[Colour]) -> np.ndarray:
     """Map a [0, 1] field through a piecewise-linear colour ramp; ``(H, W, 3) float32`` 0..1."""
     stops = np.linspace(0.0, 1.0, len(palette))
     cols = np.asarray(palette, np.float32)
-    return np.stack([np.interp(field, stops, cols[:, c]) for c in range(3)], axis=-1).astype(
+    levels = np.linspace(0.0, 1.0, 1024)
+    lut = np.stack([np.interp(levels, stops, cols[:, c]) for c in range(3)], axis=-1).astype(
         np.float32
     )
+    return lut[np.clip(field * 1023 + 0.5, 0, 1023).astype(np.int32)]
 
 
 def _blotches(
@@ -63,6 +65,32 @@ def _blotches(
         win[:] = win * (1 - layer) + colour * layer
 
 
+def _specks(
+    rng: np.random.Generator,
+    img: np.ndarray,
+    count: int,
+    max_radius: float,
+    strength: float,
+    along_x: bool = False,
+) -> None:
+    """Many tiny hard-edged flecks, lighter or darker than what is under them: fine-scale SIFT features.
+
+    ``along_x`` makes them thin streaks along the image rows (wood pores along the grain).
+    """
+    size = img.shape[0]
+    factor = np.ones(img.shape[:2], np.float32)
+    centres = rng.integers(0, size, (count, 2))
+    major = rng.uniform(1, max_radius, count)
+    minor = major * (rng.uniform(0.1, 0.3, count) if along_x else rng.uniform(0.3, 0.8, count))
+    shades = 1.0 + strength * rng.choice([-1.0, 1.0], count) * rng.uniform(0.5, 1.0, count)
+    angles = rng.normal(0, 4, count) if along_x else rng.uniform(0, 180, count)
+    for (cx, cy), a, b, shade, ang in zip(centres, major, minor, shades, angles, strict=True):
+        cv2.ellipse(
+            factor, (int(cx), int(cy)), (int(a), int(b) + 1), float(ang), 0, 360, float(shade), -1
+        )
+    img *= factor[..., None]
+
+
 def object_texture(rng: np.random.Generator, palette: Sequence[Colour], size: int = 512) -> Image:
     """A colourful object surface: noise ramp, warped stripes, blotches and speckle."""
     base = _palette_map(value_noise(rng, size), palette)
@@ -76,6 +104,7 @@ def object_texture(rng: np.random.Generator, palette: Sequence[Colour], size: in
     stripe_colour = np.asarray(palette[int(rng.integers(len(palette)))], np.float32) * 0.6
     img = base * (1 - 0.55 * band) + stripe_colour * 0.55 * band
     _blotches(rng, img, [*palette, (0.95, 0.95, 0.9), (0.1, 0.1, 0.12)], count=max(30, size // 5))
+    _specks(rng, img, count=size * 3, max_radius=max(2.0, size / 160), strength=0.45)
     speckle = (value_noise(rng, size, octaves=8, persistence=0.8) - 0.5)[..., None] * 0.25
     img = np.clip(img + speckle, 0, 1)
     return (img * 255).astype(np.uint8)
@@ -108,6 +137,7 @@ def wood_texture(rng: np.random.Generator, size: int = 1024) -> Image:
         )
     knots = cv2.GaussianBlur(knots, (0, 0), 3.0)[..., None]
     img = img * (1 - 0.45 * knots)
+    _specks(rng, img, count=size * 3, max_radius=max(4.0, size / 160), strength=0.25, along_x=True)
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 

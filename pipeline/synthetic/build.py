@@ -59,7 +59,7 @@ class SizeSpec:
 
 SIZES: dict[str, SizeSpec] = {
     "full": SizeSpec(60, 1280, 960, 8.0, 640, 480, 30, 1024, 2048, 10),
-    "small": SizeSpec(24, 640, 480, 4.0, 640, 480, 30, 512, 1024, 10),
+    "small": SizeSpec(24, 640, 480, 4.0, 640, 480, 30, 512, 2048, 10),
 }
 SCAN_FOVY_DEG = 52.0
 DEMO_FOVY_DEG = 50.0
