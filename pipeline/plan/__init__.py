@@ -1,0 +1,94 @@
+"""The plan stage: one demonstration becomes many robot episodes.
+
+Placement sampling (:mod:`.placement`), trajectory interpolation
+(:mod:`.interpolate`), antipodal grasps (:mod:`.grasps`), robot descriptions
+(:mod:`.robots`), mink differential IK (:mod:`.ik`), the episode phases and
+checks (:mod:`.episode`), the per-task problem (:mod:`.problem`) and the stage
+(:func:`run_plan`).
+
+For the generate stage (stable API)::
+
+    from pipeline.plan import RobotSpec, get_robot, robot_from_settings, robot_mjspec
+
+    robot = robot_from_settings(task.plan.robot, ws.root)  # built-in or custom MJCF
+    spec = robot_mjspec(robot, T_world_base=npz["T_world_base"], visual=True)
+    # npz["qpos"] columns follow npz["joint_names"] == robot.joint_names;
+    # npz["T_world_eef"][:, i] is the pose of site robot.arms[i].tcp_site.
+"""
+
+from .episode import ArmGoal, EpisodePlan, Rejection, plan_episode
+from .grasps import (
+    Grasp,
+    GripperGeometry,
+    antipodal_pairs,
+    gripper_geometry,
+    sample_grasps,
+    tcp_pose,
+)
+from .ik import ArmTracker, IkScene, convex_pieces
+from .interpolate import (
+    interpolate_trajectory,
+    joint_trajectory,
+    joint_values,
+    progress,
+    replay_trajectory,
+    resample_trajectory,
+)
+from .placement import (
+    ObjectPlacement,
+    PlacedObject,
+    ScenePlacement,
+    place,
+    sample_offset,
+    sample_scene,
+)
+from .problem import Outcome, PlanProblem
+from .robots import (
+    ArmSpec,
+    RobotSpec,
+    get_robot,
+    kinematic_model,
+    robot_from_settings,
+    robot_mjspec,
+    robot_names,
+)
+from .stage import PlanResult, run_plan
+
+__all__ = [
+    "ArmGoal",
+    "ArmSpec",
+    "ArmTracker",
+    "EpisodePlan",
+    "Grasp",
+    "GripperGeometry",
+    "IkScene",
+    "ObjectPlacement",
+    "Outcome",
+    "PlacedObject",
+    "PlanProblem",
+    "PlanResult",
+    "Rejection",
+    "RobotSpec",
+    "ScenePlacement",
+    "antipodal_pairs",
+    "convex_pieces",
+    "get_robot",
+    "gripper_geometry",
+    "interpolate_trajectory",
+    "joint_trajectory",
+    "joint_values",
+    "kinematic_model",
+    "place",
+    "plan_episode",
+    "progress",
+    "replay_trajectory",
+    "resample_trajectory",
+    "robot_from_settings",
+    "robot_mjspec",
+    "robot_names",
+    "run_plan",
+    "sample_grasps",
+    "sample_offset",
+    "sample_scene",
+    "tcp_pose",
+]

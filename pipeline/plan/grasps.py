@@ -1,0 +1,405 @@
+"""Antipodal parallel-jaw grasps on a part's coarse grasp mesh (after Dex-Net's analytic sampler).
+
+1. Sample surface points; from each, cast a ray along the inward normal
+   (trimesh) to the opposite side. The pair is antipodal when both normals lie
+   inside the friction cone around the line joining them and the gap fits the
+   gripper's stroke.
+2. Each pair gives a closing axis; approach directions are spread around it.
+   The grasp frame follows docs/frames.md: origin between the contacts, y along
+   the closing axis, z along the approach.
+3. Candidates are ranked by the distance from their contacts to the demo's
+   thumb and index tips (plus a small preference for a given approach
+   direction), then checked in that order against the gripper's real collision
+   geometry (convex hulls of the robot model's geoms with the jaws open): any
+   part surface point inside the gripper, or any gripper point below the table,
+   rejects it. Near-duplicates are suppressed so the top K differ.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+import trimesh
+from mink import get_subtree_geom_ids
+from scipy.spatial import ConvexHull
+from scipy.spatial.transform import Rotation
+
+from ..geometry import as_matrix, from_matrix, invert, rotation_angle_deg, transform_points
+from .robots import ArmSpec, RobotSpec, kinematic_model
+
+FloatArray = npt.NDArray[np.float64]
+FRICTION = 0.5  # friction coefficient of the cone test
+MIN_WIDTH_M = 0.004
+APPROACH_WEIGHT_M = 0.1  # metres of fingertip distance one unit of approach misalignment is worth
+HULL_VERTICES = 48  # per gripper geom; a hull of a subset lies inside the true one
+
+
+@dataclass(frozen=True, eq=False)
+class GripperGeometry:
+    """A gripper's collision geometry with the jaws open, in its TCP frame.
+
+    Attributes:
+        points: Per collision geom, ``(V, 3)`` hull vertices.
+        planes: Per collision geom, ``(H, 4)`` hull faces ``n . p + d <= 0`` inside.
+        width_open: Jaw opening (m); wider parts cannot be grasped.
+        jaw_offset: ``ArmSpec.jaw_offset`` (0 for grippers whose jaws close symmetrically).
+        jaws: Per geom, whether the gripper joints move it (a jaw or finger).
+    """
+
+    points: tuple[FloatArray, ...]
+    planes: tuple[FloatArray, ...]
+    width_open: float
+    jaw_offset: float = 0.0
+    jaws: tuple[bool, ...] = ()
+
+    def __post_init__(self) -> None:
+        lo = [p.min(axis=0) for p in self.points]
+        hi = [p.max(axis=0) for p in self.points]
+        object.__setattr__(
+            self, "_boxes", (np.array(lo).reshape(-1, 3), np.array(hi).reshape(-1, 3))
+        )
+
+    @property
+    def all_points(self) -> FloatArray:
+        return np.concatenate(self.points, axis=0)
+
+    def contains(
+        self, p: FloatArray, margin: float = 0.001, *, jaws: bool = True
+    ) -> npt.NDArray[np.bool_]:
+        """Which ``(N, 3)`` TCP-frame points lie deeper than ``margin`` inside any geom (``jaws=False``: the fixed ones)."""
+        inside = np.zeros(len(p), bool)
+        lo, hi = self._boxes  # type: ignore[attr-defined]
+        moving = self.jaws or (False,) * len(self.planes)
+        for planes, a, b, jaw in zip(self.planes, lo, hi, moving, strict=True):
+            if jaw and not jaws:
+                continue
+            near = np.flatnonzero(np.all((p > a + margin) & (p < b - margin), axis=1))
+            if len(near):
+                q = p[near]
+                inside[near[np.all(q @ planes[:, :3].T + planes[:, 3] < -margin, axis=1)]] = True
+        return inside
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One grasp of one part.
+
+    Attributes:
+        part: Part id.
+        T_part_grasp: ``(7,)`` grasp (= TCP when grasping) pose in the part frame.
+        width: Gap between the two contacts (m).
+        score: Ranking cost (m): distance to the demo fingertips plus the approach term.
+        pinned: The user chose it (``task.plan.grasps``).
+    """
+
+    part: str
+    T_part_grasp: tuple[float, ...]
+    width: float
+    score: float = 0.0
+    pinned: bool = False
+
+    def flipped(self) -> Grasp:
+        """The same grasp with the jaws swapped (turned 180 deg about the approach axis)."""
+        flip = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+        T = from_matrix(as_matrix(self.T_part_grasp) @ as_matrix(flip))
+        return Grasp(self.part, tuple(float(v) for v in T), self.width, self.score, self.pinned)
+
+
+def tcp_pose(T_part_grasp: npt.ArrayLike, width: float, jaw_offset: float) -> FloatArray:
+    """``T_part_tcp``: where the robot's TCP goes for a grasp (its origin shifted for one-sided jaws)."""
+    shift = np.array([1.0, 0.0, 0.0, 0.0, 0.0, -jaw_offset * width, 0.0])
+    return (
+        from_matrix(as_matrix(T_part_grasp) @ as_matrix(shift))
+        if jaw_offset
+        else np.asarray(T_part_grasp, np.float64)
+    )
+
+
+def _geom_points(model: mujoco.MjModel, g: int) -> FloatArray:
+    """Vertices (geom frame) spanning the convex shape of one geom."""
+    t, size = int(model.geom_type[g]), model.geom_size[g]
+    if t == mujoco.mjtGeom.mjGEOM_MESH:
+        m = int(model.geom_dataid[g])
+        a, n = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        return np.asarray(model.mesh_vert[a : a + n], dtype=np.float64)
+    if t == mujoco.mjtGeom.mjGEOM_BOX:
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+        return np.asarray(signs * size, dtype=np.float64)
+    sphere = np.asarray(trimesh.creation.icosphere(subdivisions=1).vertices, np.float64)
+    if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return np.asarray(sphere * size[0], dtype=np.float64)
+    if t == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        return np.asarray(sphere * size[:3], dtype=np.float64)
+    if t in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+        r, h = size[0], size[1]
+        if t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            pts = sphere * r
+            up = np.array([0.0, 0.0, h])
+            return np.concatenate([pts + up, pts - up]).astype(np.float64)
+        ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        ring = np.stack([r * np.cos(ang), r * np.sin(ang), np.zeros_like(ang)], axis=1)
+        up = np.array([0.0, 0.0, h])
+        return np.concatenate([ring + up, ring - up]).astype(np.float64)
+    return np.zeros((0, 3))
+
+
+def gripper_geometry(robot: RobotSpec, arm: ArmSpec) -> GripperGeometry:
+    """The hand's collision geoms, jaws open, as convex hulls in the TCP frame.
+
+    "The hand" is everything the last arm joint moves (for the Panda: link 7,
+    the hand and the fingers), so a grasp that would put the wrist into the
+    part or the table is rejected too.
+    """
+    model = kinematic_model(robot)
+    data = mujoco.MjData(model)
+    data.qpos[:] = robot.home
+    if arm.gripper_joints:
+        data.qpos[robot.joint_index(arm.gripper_joints)] = arm.gripper_open
+    mujoco.mj_kinematics(model, data)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, arm.tcp_site)
+    x_tcp, R_tcp = data.site_xpos[site], data.site_xmat[site].reshape(3, 3)
+    points, planes, jaws = [], [], []
+    jaw_bodies = {
+        int(model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)])
+        for j in arm.gripper_joints
+    }
+    wrist = int(
+        model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, arm.joints[-1])]
+    )
+    for g in get_subtree_geom_ids(model, wrist):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue
+        local = _geom_points(model, g)
+        if len(local) < 4:
+            continue
+        world = local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        tcp = (world - x_tcp) @ R_tcp
+        try:
+            hull = ConvexHull(_farthest(tcp[ConvexHull(tcp).vertices], HULL_VERTICES))
+        except Exception:  # flat or degenerate geom: no volume to collide with
+            continue
+        points.append(hull.points[hull.vertices])
+        planes.append(np.unique(np.round(hull.equations, 9), axis=0))
+        jaws.append(_moved_by(model, int(model.geom_bodyid[g]), jaw_bodies))
+    return GripperGeometry(
+        tuple(points), tuple(planes), float(arm.width_open), float(arm.jaw_offset), tuple(jaws)
+    )
+
+
+def _moved_by(model: mujoco.MjModel, body: int, movers: set[int]) -> bool:
+    """Whether ``body`` is one of ``movers`` or below one in the kinematic tree."""
+    while body > 0:
+        if body in movers:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def _farthest(points: FloatArray, n: int) -> FloatArray:
+    """At most ``n`` of ``points`` spread by farthest-point sampling (keeps hulls small)."""
+    if len(points) <= n:
+        return points
+    chosen = [int(np.argmax(np.linalg.norm(points - points.mean(axis=0), axis=1)))]
+    dist = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for _ in range(n - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(points - points[chosen[-1]], axis=1))
+    return points[chosen]
+
+
+def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    if mesh.is_volume and mesh.volume < 0:
+        mesh = mesh.copy()
+        mesh.invert()
+    return mesh
+
+
+def antipodal_pairs(
+    mesh: trimesh.Trimesh,
+    rng: np.random.Generator,
+    *,
+    samples: int = 600,
+    max_width: float,
+    min_width: float = MIN_WIDTH_M,
+    friction: float = FRICTION,
+) -> tuple[FloatArray, FloatArray]:
+    """Antipodal contact pairs on ``mesh``.
+
+    Returns:
+        ``contacts (M, 2, 3)`` and outward ``normals (M, 2, 3)`` in the mesh frame.
+    """
+    mesh = _outward(mesh)
+    seed = int(rng.integers(0, 2**31 - 1))
+    sampled = trimesh.sample.sample_surface(mesh, samples, seed=seed)
+    p1, faces = sampled[0], sampled[1]
+    n1 = np.asarray(mesh.face_normals[faces], np.float64)
+    p1 = np.asarray(p1, np.float64)
+    origins = p1 - 1e-5 * n1
+    hits, ray, tri = mesh.ray.intersects_location(origins, -n1, multiple_hits=False)
+    if len(hits) == 0:
+        return np.zeros((0, 2, 3)), np.zeros((0, 2, 3))
+    c1, c2 = p1[ray], np.asarray(hits, np.float64)
+    m1, m2 = n1[ray], np.asarray(mesh.face_normals[tri], np.float64)
+    gap = c2 - c1
+    width = np.linalg.norm(gap, axis=1)
+    u = gap / np.maximum(width, 1e-12)[:, None]
+    cos_cone = np.cos(np.arctan(friction))
+    ok = (
+        (width >= min_width)
+        & (width <= max_width)
+        & (np.sum(-m1 * u, axis=1) >= cos_cone)
+        & (np.sum(m2 * u, axis=1) >= cos_cone)
+    )
+    return np.stack([c1[ok], c2[ok]], axis=1), np.stack([m1[ok], m2[ok]], axis=1)
+
+
+def grasp_frames(contacts: FloatArray, rolls: int = 12) -> FloatArray:
+    """``(M * rolls, 7)`` grasp poses around each contact pair's closing axis."""
+    c1, c2 = contacts[:, 0], contacts[:, 1]
+    y = c2 - c1
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    ref = np.where(np.abs(y[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    e1 = np.cross(y, ref)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(y, e1)
+    out = []
+    for k in range(rolls):
+        a = 2 * np.pi * k / rolls
+        z = np.cos(a) * e1 + np.sin(a) * e2
+        x = np.cross(y, z)
+        R = np.stack([x, y, z], axis=2)
+        q = Rotation.from_matrix(R).as_quat(scalar_first=True)
+        out.append(np.concatenate([q, (c1 + c2) / 2], axis=1))
+    return np.stack(out, axis=1).reshape(-1, 7)
+
+
+def fingertip_distance(contacts: FloatArray, tips: FloatArray | None) -> FloatArray:
+    """Mean contact-to-fingertip distance (m) per pair, the better of the two jaw assignments.
+
+    Args:
+        contacts: ``(M, 2, 3)`` part frame.
+        tips: ``(2, 3)`` thumb and index tips in the part frame, or None (all zero).
+    """
+    if tips is None or not np.all(np.isfinite(tips)):
+        return np.zeros(len(contacts))
+    a = np.linalg.norm(contacts[:, 0] - tips[0], axis=1) + np.linalg.norm(
+        contacts[:, 1] - tips[1], axis=1
+    )
+    b = np.linalg.norm(contacts[:, 0] - tips[1], axis=1) + np.linalg.norm(
+        contacts[:, 1] - tips[0], axis=1
+    )
+    return np.minimum(a, b) / 2
+
+
+@dataclass(frozen=True, eq=False)
+class Surroundings:
+    """A pose of the part at which a grasp must be clear of the table and of other objects.
+
+    Attributes:
+        T_world_part: ``(7,)`` the part's pose.
+        obstacles: ``(N, 3)`` surface points of the other objects there (world).
+        open_jaws: Whether the jaws are open there (at the grasp and the release); while
+            the part is held only the fixed geoms are checked, the jaws being closed on it.
+    """
+
+    T_world_part: FloatArray
+    obstacles: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    open_jaws: bool = True
+
+
+def gripper_hits(
+    gripper: GripperGeometry,
+    T_part_tcp: npt.ArrayLike,
+    part_points: FloatArray,
+    around: Sequence[Surroundings] = (),
+) -> str | None:
+    """Why an open gripper at ``T_part_tcp`` collides (``"part"``, ``"table"``, ``"object"``), or None.
+
+    Args:
+        gripper: The open gripper.
+        T_part_tcp: ``(7,)`` its TCP in the part frame (:func:`tcp_pose`).
+        part_points: ``(N, 3)`` surface samples of the part, part frame.
+        around: Part poses at which the gripper must stay above the table (z >= 0)
+            and clear of the other objects' points.
+    """
+    if gripper.contains(transform_points(invert(T_part_tcp), part_points)).any():
+        return "part"
+    tcp_points = gripper.all_points
+    for where in around:
+        T_world_tcp = as_matrix(where.T_world_part) @ as_matrix(T_part_tcp)
+        if np.min(tcp_points @ T_world_tcp[2, :3] + T_world_tcp[2, 3]) < 0.0:
+            return "table"
+        if len(where.obstacles):
+            local = transform_points(invert(from_matrix(T_world_tcp)), where.obstacles)
+            if gripper.contains(local, jaws=where.open_jaws).any():
+                return "object"
+    return None
+
+
+def sample_grasps(
+    part: str,
+    mesh: trimesh.Trimesh,
+    gripper: GripperGeometry,
+    rng: np.random.Generator,
+    *,
+    k: int,
+    tips: FloatArray | None = None,
+    preferred_approach: npt.ArrayLike | None = None,
+    around: Sequence[Surroundings] = (),
+    samples: int = 1000,
+    max_checks: int = 4000,
+) -> list[Grasp]:
+    """The ``k`` best collision-free antipodal grasps of one part, best first.
+
+    Args:
+        part: Part id.
+        mesh: Its coarse grasp mesh (part frame).
+        gripper: The gripper that will hold it.
+        rng: Random generator (deterministic per task seed).
+        k: How many to keep.
+        tips: ``(2, 3)`` demo thumb and index tips in the part frame at the grasp, if known.
+        preferred_approach: ``(3,)`` unit approach direction (part frame) to favour, if any.
+        around: Part poses at which the gripper must clear the table and the other objects.
+
+        samples: Surface points tried.
+        max_checks: Collision checks before giving up on finding ``k``.
+    """
+    contacts, _ = antipodal_pairs(mesh, rng, samples=samples, max_width=gripper.width_open - 0.004)
+    if len(contacts) == 0:
+        return []
+    rolls = 12
+    frames = grasp_frames(contacts, rolls)
+    pair = np.repeat(np.arange(len(contacts)), rolls)
+    score = fingertip_distance(contacts, tips)[pair]
+    if preferred_approach is not None:
+        pref = np.asarray(preferred_approach, np.float64)
+        pref = pref / np.linalg.norm(pref)
+        approach = Rotation.from_quat(frames[:, :4], scalar_first=True).apply([0.0, 0.0, 1.0])
+        score = score + APPROACH_WEIGHT_M * (1.0 - approach @ pref)
+    points = np.asarray(
+        trimesh.sample.sample_surface(mesh, 1500, seed=int(rng.integers(0, 2**31 - 1)))[0]
+    )
+    points = np.concatenate([points, np.asarray(mesh.vertices)])
+    widths = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)[pair]
+
+    kept: list[Grasp] = []
+    for checks, i in enumerate(np.argsort(score, kind="stable")):
+        if len(kept) >= k or checks >= max_checks:
+            break
+        T = frames[i]
+        if any(
+            np.linalg.norm(T[4:] - np.asarray(g.T_part_grasp[4:])) < 0.01
+            and rotation_angle_deg(T[:4], g.T_part_grasp[:4]) < 25.0
+            for g in kept
+        ):
+            continue
+        if (
+            gripper_hits(gripper, tcp_pose(T, widths[i], gripper.jaw_offset), points, around)
+            is None
+        ):
+            kept.append(Grasp(part, tuple(float(v) for v in T), float(widths[i]), float(score[i])))
+    return kept
