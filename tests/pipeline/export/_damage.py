@@ -31,7 +31,7 @@ def edit_episode(root: Path, episode: int, edit: Callable[[pd.DataFrame], pd.Dat
 def set_vector(
     df: pd.DataFrame, column: str, frames: slice, col: int, value: float
 ) -> pd.DataFrame:
-    vals = np.stack(df[column].to_numpy()).astype(np.float32)
+    vals = np.stack(list(df[column])).astype(np.float32)
     if vals.ndim == 1:  # LeRobot stores shape-(1,) features as scalars
         vals[frames] = value
         df[column] = vals

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -24,6 +25,11 @@ def spec() -> DatasetSpec:
 def episodes(spec: DatasetSpec) -> list[RenderedEpisode]:
     """Three pick-and-place episodes (30 frames, one 48x48 camera), plan indices 0, 1, 2."""
     return [make_episode(i, spec, task=INSTRUCTION) for i in range(3)]
+
+
+def item(ds: Any, i: int) -> dict[str, Any]:
+    """Frame ``i`` of a LeRobotDataset (its ``__getitem__`` is typed for slices too)."""
+    return ds[i]
 
 
 def new_workspace(root: Path, name: str = "pick") -> Workspace:

@@ -22,7 +22,7 @@ from pipeline.task import Workspace
 
 from ._damage import edit_episode, set_vector
 from ._episodes import cube_mesh
-from .conftest import new_workspace
+from .conftest import item, new_workspace
 
 pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
 
@@ -56,7 +56,7 @@ def test_first_n_episodes(tmp_path: Path, dataset: Path) -> None:
     src, out = open_dataset(dataset), open_dataset(result.out)
     assert out.meta.total_frames == 60
     np.testing.assert_array_equal(
-        out[45]["observation.state"].numpy(), src[45]["observation.state"].numpy()
+        item(out, 45)["observation.state"].numpy(), item(src, 45)["observation.state"].numpy()
     )
     assert [r.index for r in sidecar.read_episode_records(result.out)] == [0, 1]
     assert validate_dataset(result.out).ok

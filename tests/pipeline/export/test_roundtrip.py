@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
 import torch
 
 from pipeline.export._lerobot import open_dataset
+
+from .conftest import item
 
 pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
 
@@ -37,10 +40,10 @@ def test_dataloader_gives_action_chunks(dataset: Path) -> None:
     )
     # Action chunk of frame t = stored actions t-1 .. t+6: joint targets of the following frames.
     plain = open_dataset(dataset)
-    actions = np.stack([plain[i]["action"].numpy() for i in range(8)])
+    actions = np.stack([item(plain, i)["action"].numpy() for i in range(8)])
     np.testing.assert_allclose(batch["action"][1].numpy(), actions[:HORIZON], atol=1e-6)
     np.testing.assert_allclose(
-        batch["action"][1, 1, :7].numpy(), plain[2]["observation.state"].numpy()[:7]
+        batch["action"][1, 1, :7].numpy(), item(plain, 2)["observation.state"].numpy()[:7]
     )
 
 
@@ -72,7 +75,7 @@ def test_diffusion_policy_trains_a_few_steps_on_the_cpu(dataset: Path) -> None:
         output_features={k: f for k, f in features.items() if f.type is FeatureType.ACTION},
     )
     policy = DiffusionPolicy(cfg)
-    preprocess, postprocess = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
+    preprocess, postprocess = make_pre_post_processors(cfg, dataset_stats=cast(Any, ds.meta.stats))
     optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
     loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True, num_workers=0)
     before = [p.detach().clone() for p in policy.parameters()]
@@ -91,7 +94,7 @@ def test_diffusion_policy_trains_a_few_steps_on_the_cpu(dataset: Path) -> None:
 
     policy.eval()
     policy.reset()
-    frame = open_dataset(dataset)[0]
+    frame = item(open_dataset(dataset), 0)
     obs = {k: frame[k][None] for k in ("observation.state", "observation.images.front")}
     with torch.no_grad():
         action = postprocess(policy.select_action(preprocess(obs)))

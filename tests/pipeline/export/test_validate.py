@@ -37,7 +37,7 @@ def test_each_damaged_episode_is_named(dataset_copy: Path) -> None:
         dataset_copy, 0, lambda df: set_vector(df, "observation.state", slice(5, 8), 3, 0.3)
     )
     # Episode 1: one frame dropped mid-episode.
-    edit_episode(dataset_copy, 1, lambda df: df.drop(df.index[15]))
+    edit_episode(dataset_copy, 1, lambda df: df.iloc[[i for i in range(len(df)) if i != 15]])
     # Episode 2: the gripper released in the middle of transport (frames 14..24 carry the cube).
     edit_episode(dataset_copy, 2, lambda df: set_vector(df, "r2r2r.gripper", slice(16, 19), 0, 0.0))
 
@@ -54,7 +54,7 @@ def test_each_damaged_episode_is_named(dataset_copy: Path) -> None:
 
 def test_part_slipping_in_the_grasp_is_caught(dataset_copy: Path) -> None:
     def slip(df: pd.DataFrame) -> pd.DataFrame:
-        vals = np.stack(df["r2r2r.part_poses"].to_numpy()).astype(np.float32)
+        vals = np.stack(list(df["r2r2r.part_poses"])).astype(np.float32)
         vals[18:22, 6] -= 0.02  # the cube drops 2 cm below the fingers mid-transport
         df["r2r2r.part_poses"] = list(vals)
         return df

@@ -16,7 +16,7 @@ from pipeline.export.validate import validate_dataset
 from pipeline.task import Workspace
 
 from ._crash import run_until_killed
-from .conftest import INSTRUCTION, new_workspace
+from .conftest import INSTRUCTION, item, new_workspace
 
 pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
 
@@ -43,7 +43,7 @@ def test_dataset_holds_what_was_written(
     assert feats["observation.state"]["names"] == list(spec.joint_names)
     assert feats["action"]["names"][-1] == "gripper" and len(feats["action"]["names"]) == 8
     assert feats["observation.images.front"]["dtype"] == "video"
-    assert ds[0]["task"] == INSTRUCTION
+    assert item(ds, 0)["task"] == INSTRUCTION
     stored = _by_index(dataset)
     for ep in episodes:
         got = stored[ep.index]
@@ -62,7 +62,7 @@ def test_dataset_holds_what_was_written(
     meta = sidecar.read_dataset_record(dataset)
     assert meta is not None and meta.joint_limits is not None
     assert meta.joint_limits[3] == pytest.approx((-3.0718, -0.0698))
-    image = ds[5]["observation.images.front"]
+    image = item(ds, 5)["observation.images.front"]
     assert tuple(image.shape) == (3, spec.height, spec.width)
     decoded = image.numpy().transpose(1, 2, 0) * 255.0
     assert np.abs(decoded - episodes[0].images["front"][5]).mean() < 6.0  # AV1 at CRF 30
