@@ -161,7 +161,7 @@ def evaluate(ws: Workspace) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--size", default="small", choices=("small", "full"))
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument(

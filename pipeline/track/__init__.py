@@ -39,4 +39,5 @@ __all__ = [
     "probe_video",
     "run_track",
     "smooth_track",
+    "solve_pose",
 ]

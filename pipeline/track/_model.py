@@ -29,8 +29,8 @@ class PartSurface:
         self._outline = self.vertices[::step]
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
-            o3d.core.Tensor(self.vertices.astype(np.float32)),
-            o3d.core.Tensor(np.asarray(faces, dtype=np.uint32)),
+            o3d.core.Tensor(self.vertices.astype(np.float32)),  # pyright: ignore[reportCallIssue]
+            o3d.core.Tensor(np.asarray(faces, dtype=np.uint32)),  # pyright: ignore[reportCallIssue]
         )
 
     @staticmethod
@@ -71,7 +71,7 @@ class PartSurface:
         origin = -R.T @ t
         d = d_cam @ R  # R^T d for each row
         rays = np.c_[np.broadcast_to(origin, d.shape), d].astype(np.float32)
-        hit = self._scene.cast_rays(o3d.core.Tensor(rays))
+        hit = self._scene.cast_rays(o3d.core.Tensor(rays))  # pyright: ignore[reportCallIssue]
         t_hit = hit["t_hit"].numpy()
         normal = hit["primitive_normals"].numpy()
         ok = np.isfinite(t_hit)

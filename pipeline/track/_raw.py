@@ -42,7 +42,7 @@ def _sample_frames(info: VideoInfo, n: int) -> list[npt.NDArray[np.uint8]]:
     out = []
     for f, bgr in enumerate(iter_frames(info)):
         if f in want:
-            out.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY))
+            out.append(np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8))
     return out
 
 
@@ -105,9 +105,8 @@ class RawTrack:
     def save(self, path: Path, key: str) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(
-            tmp, key=np.array(key), **{k: np.asarray(v) for k, v in self.__dict__.items()}
-        )
+        arrays = {k: np.asarray(v) for k, v in self.__dict__.items()}
+        np.savez_compressed(tmp, key=np.array(key), **arrays)  # pyright: ignore[reportArgumentType]
         tmp.replace(path)
 
     @staticmethod
@@ -176,7 +175,7 @@ def raw_pass(
         for f, bgr in enumerate(iter_frames(info)):
             if cancel is not None and cancel.is_set():
                 raise R2R2RError("track cancelled; earlier track/ outputs are untouched")
-            gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+            gray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
             obs = tracker.step(gray, bgr)
             row = np.tile(np.eye(4), (P, 1, 1))
             for i, o in obs.items():

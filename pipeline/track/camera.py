@@ -101,16 +101,20 @@ def estimate_camera(
     used = tuple(names[k] for k in keep if names[k])
     if table is not None:
         return CameraEstimate(
-            np.linalg.inv(T_cam_world), "table+static_parts" if used else "table", used, ""
+            _inv(T_cam_world), "table+static_parts" if used else "table", used, ""
         )
     if static:
         why = (
             f"the table was not recognised; the camera is placed from the static part(s) {', '.join(used)}, "
             "assuming they stand where the scan saw them"
         )
-        return CameraEstimate(np.linalg.inv(T_cam_world), "static_parts", used, why)
+        return CameraEstimate(_inv(T_cam_world), "static_parts", used, why)
     why = "neither the table nor a static part was recognised; the camera is placed assuming the parts start where the scan saw them"
-    return CameraEstimate(np.linalg.inv(T_cam_world), "first_frame", used, why)
+    return CameraEstimate(_inv(T_cam_world), "first_frame", used, why)
+
+
+def _inv(T: F64) -> F64:
+    return np.asarray(np.linalg.inv(T), dtype=np.float64)
 
 
 def _close(a: F64, b: F64, deg: float = 2.0, metres: float = 0.02) -> bool:
@@ -199,7 +203,7 @@ def calibrate(
     then fits the focal length alone (principal point, aspect and distortion fixed). The fit
     is kept only when it is well supported and explains the views.
     """
-    sift = cv2.SIFT_create(nfeatures=3000, contrastThreshold=0.02)
+    sift = cv2.SIFT.create(nfeatures=3000, contrastThreshold=0.02)
     matcher = Matcher(scene)
     indices = [p.index for p in scene.parts]
     K = K0.copy()

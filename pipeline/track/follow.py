@@ -103,10 +103,10 @@ class Tracker:
         self.settings = settings or TrackerSettings()
         self.matcher = Matcher(scene, table=False)
         self.part_matchers = {p.index: Matcher(scene, [p.index], table=False) for p in scene.parts}
-        self.sift = cv2.SIFT_create(
+        self.sift = cv2.SIFT.create(
             nfeatures=self.settings.sift_features, contrastThreshold=SIFT_CONTRAST
         )
-        self.sift_roi = cv2.SIFT_create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
+        self.sift_roi = cv2.SIFT.create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
         self.tracks = {p.index: _Track() for p in scene.parts}
         self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in scene.parts}
         self._gray: npt.NDArray[np.uint8] | None = None
@@ -137,8 +137,9 @@ class Tracker:
             return out
         xy0 = np.concatenate([self.tracks[i].xy for i in live]).reshape(-1, 1, 2)
         kw = {"winSize": LK_WINDOW, "maxLevel": LK_LEVELS}
-        xy1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev_gray, gray, xy0, None, **kw)
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev_gray, xy1, None, **kw)
+        lk = cv2.calcOpticalFlowPyrLK
+        xy1, st1, _ = lk(self._prev_gray, gray, xy0, None, **kw)  # pyright: ignore[reportCallIssue, reportArgumentType]
+        back, st2, _ = lk(gray, self._prev_gray, xy1, None, **kw)  # pyright: ignore[reportCallIssue, reportArgumentType]
         good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1)
         good &= np.linalg.norm((back - xy0).reshape(-1, 2), axis=1) < FB_MAX_PX
         xy1 = xy1.reshape(-1, 2)
@@ -151,7 +152,7 @@ class Tracker:
             start += n
             fit = solve_pose(pts, xy, self.K, guess=self._predict(t), iterations=100)
             if fit is None:
-                t.points, t.xy = pts, xy
+                t.points, t.xy = pts, np.asarray(xy, np.float32)
                 out[i] = Observation(None, 0, len(pts), float("inf"), "none")
                 continue
             t.points, t.xy = fit.points, fit.xy
@@ -179,7 +180,9 @@ class Tracker:
         crop = gray[y0:y1, x0:x1]
         scale = float(np.clip(ROI_PX / max(x1 - x0, y1 - y0), 1.0, 3.0))
         if scale > 1.0:
-            crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+            crop = np.asarray(
+                cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC), np.uint8
+            )
         feats = detect_features(crop, self.sift_roi)
         feats = Features(feats.xy / scale + np.array([x0, y0], np.float32), feats.descriptors)
         matcher = self.part_matchers[i]
@@ -256,7 +259,7 @@ class Tracker:
         room = self.settings.max_points - len(t.points)
         if surface is None or gray is None or room < 20:
             return
-        mask = surface.outline_mask(T, self.K, gray.shape[:2])
+        mask = surface.outline_mask(T, self.K, (gray.shape[0], gray.shape[1]))
         if mask is None:
             return
         ys, xs = np.nonzero(mask)

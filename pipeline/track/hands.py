@@ -63,7 +63,7 @@ class HandDetector:
         """Hands in one ``(H, W, 3)`` BGR frame."""
         h, w = bgr.shape[:2]
         if w > self.max_width:
-            bgr = cv2.resize(
+            bgr = cv2.resize(  # pyright: ignore[reportAssignmentType]
                 bgr, (self.max_width, round(h * self.max_width / w)), interpolation=cv2.INTER_AREA
             )
         res = self._hands.process(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
@@ -310,12 +310,13 @@ def surface_depth(
             continue
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(
-            o3d.core.Tensor(mesh[0].astype(np.float32)), o3d.core.Tensor(mesh[1].astype(np.uint32))
+            o3d.core.Tensor(mesh[0].astype(np.float32)),  # pyright: ignore[reportCallIssue]
+            o3d.core.Tensor(mesh[1].astype(np.uint32)),  # pyright: ignore[reportCallIssue]
         )
         T_part_cam = np.linalg.inv(T_cam_part[frames, p])  # (n, 4, 4)
         o = np.broadcast_to(T_part_cam[:, None, :3, 3], d_cam.shape)
         d = np.einsum("nij,nkj->nki", T_part_cam[:, :3, :3], d_cam)
         rays = np.concatenate([o, d], axis=2).reshape(-1, 6).astype(np.float32)
-        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(len(rows), -1)
+        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(len(rows), -1)  # pyright: ignore[reportCallIssue]
         out[rows] = np.minimum(out[rows], t.min(axis=1))
     return np.where(np.isfinite(out), out, np.nan)

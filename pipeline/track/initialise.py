@@ -79,7 +79,8 @@ def to_matrix(rvec: npt.ArrayLike, tvec: npt.ArrayLike) -> F64:
 
 def to_rvec_tvec(T: F64) -> tuple[F64, F64]:
     """OpenCV ``(rvec, tvec)`` column vectors of a ``(4, 4)`` pose."""
-    return cv2.Rodrigues(T[:3, :3])[0].reshape(3, 1), T[:3, 3].reshape(3, 1).copy()
+    rvec = np.asarray(cv2.Rodrigues(T[:3, :3])[0], dtype=np.float64).reshape(3, 1)
+    return rvec, np.asarray(T[:3, 3], dtype=np.float64).reshape(3, 1).copy()
 
 
 def reprojection_errors(T_cam_part: F64, points: npt.ArrayLike, xy: npt.ArrayLike, K: F64) -> F64:
@@ -133,7 +134,7 @@ def solve_pose(
             return None
         if not ok or found is None or len(found) < min_inliers:
             return None
-        T, inl = to_matrix(rvec, tvec), found.reshape(-1)
+        T, inl = to_matrix(rvec, tvec), np.asarray(found, dtype=np.intp).reshape(-1)
     assert inl is not None
     # Refine on the inliers, re-select with the refined pose, refine once more.
     for _ in range(2):

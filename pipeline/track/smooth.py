@@ -71,7 +71,7 @@ def _local_fit(rotvec_rel: F64, trans: F64, d: F64, w: F64) -> tuple[F64, F64] |
     A = np.vander(d, degree + 1, increasing=True) * np.sqrt(w)[:, None]
     Y = np.concatenate([rotvec_rel, trans], axis=1) * np.sqrt(w)[:, None]
     coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
-    return coef[0, :3], coef[0, 3:]
+    return np.asarray(coef[0, :3], np.float64), np.asarray(coef[0, 3:], np.float64)
 
 
 def _fit_all(R: Rotation, t: F64, w: F64, h: int) -> tuple[F64, F64, B]:
@@ -93,7 +93,7 @@ def _fit_all(R: Rotation, t: F64, w: F64, h: int) -> tuple[F64, F64, B]:
         nearest = good[np.argmin(np.abs(good - f))]
         ref = R[int(nearest)]
         rv = (ref.inv() * R[lo:hi]).as_rotvec()
-        fit = _local_fit(rv, t[lo:hi], np.arange(lo, hi) - f, ww)
+        fit = _local_fit(rv, t[lo:hi], np.arange(lo, hi, dtype=np.float64) - f, ww)
         if fit is None:
             continue
         q[f] = (ref * Rotation.from_rotvec(fit[0])).as_quat()

@@ -260,14 +260,16 @@ def run_track(
         messages.append(raw.calibration_warning)
     F = raw.frames
     names = [p.name for p in scene.parts]
-    found = raw.measured.any(axis=0)
+    found = np.asarray(raw.measured.any(axis=0), dtype=bool)
     if not found.any():
         raise R2R2RError(
             "none of the reconstructed parts was found in the demo video; is it a video of the scanned scene? "
             "(check inputs/demo.mp4, or re-run reconstruct on the right scan)"
         )
     if not found.all():
-        lost = ", ".join(n for n, ok in zip(names, found, strict=True) if not ok)
+        lost = ", ".join(
+            n for n, ok in zip(names, [bool(v) for v in found.tolist()], strict=True) if not ok
+        )
         raise R2R2RError(
             f"part(s) {lost} never found in the demo video; film them in view, or remove them in the reconstruct part edits"
         )
@@ -294,7 +296,7 @@ def run_track(
     )
     if cam.warning:
         messages.append(cam.warning)
-    T_cam_world = np.linalg.inv(cam.T_world_cam)
+    T_cam_world = np.asarray(np.linalg.inv(cam.T_world_cam), dtype=np.float64)
     pins, bad = _user_edits(task, scene, F, T_cam_world)
     if pins or bad:
         smoothed = _smooth_all(raw, scene.parts, pins, bad)

@@ -88,7 +88,7 @@ def iter_frames(info: VideoInfo) -> Iterator[npt.NDArray[np.uint8]]:
             stream = container.streams.video[0]
             stream.thread_type = "AUTO"
             for frame in container.decode(stream):
-                image = frame.to_ndarray(format="bgr24")
+                image = np.asarray(frame.to_ndarray(format="bgr24"), dtype=np.uint8)
                 if image.shape[0] != info.height or image.shape[1] != info.width:
                     raise R2R2RError(
                         f"demo video {info.path} changes frame size mid-stream; re-export it at one size"

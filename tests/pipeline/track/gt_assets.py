@@ -53,8 +53,8 @@ def build_gt_assets(ws: Workspace, *, sift_features: int = 2500) -> None:
         lo, hi = mesh.bounds
         centre = (lo + hi) / 2
         gid = rc.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
+            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),  # pyright: ignore[reportCallIssue]
+            o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),  # pyright: ignore[reportCallIssue]
         )
         geometry_part[int(gid)] = i
         local = mesh.copy()
@@ -81,16 +81,18 @@ def build_gt_assets(ws: Workspace, *, sift_features: int = 2500) -> None:
     hx, hy = TABLE_HALF
     table_v = np.array([[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0], [-hx, hy, 0]], np.float32)
     table_id = rc.add_triangles(
-        o3d.core.Tensor(table_v), o3d.core.Tensor(np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
+        o3d.core.Tensor(table_v),  # pyright: ignore[reportCallIssue]
+        o3d.core.Tensor(np.array([[0, 1, 2], [0, 2, 3]], np.uint32)),  # pyright: ignore[reportCallIssue]
     )
     geometry_part[int(table_id)] = -1
 
-    sift = cv2.SIFT_create(nfeatures=sift_features, contrastThreshold=0.02)
+    sift = cv2.SIFT.create(nfeatures=sift_features, contrastThreshold=0.02)
     xyz, desc, label, images = [], [], [], []
     Kinv = np.linalg.inv(K)
     scan_dir = ws.scan_path()
     for im in cams["images"]:
         gray = cv2.imread(str(scan_dir / im["file"]), cv2.IMREAD_GRAYSCALE)
+        assert gray is not None, im["file"]
         kps, d = sift.detectAndCompute(gray, None)
         if d is None:
             continue
@@ -98,7 +100,7 @@ def build_gt_assets(ws: Workspace, *, sift_features: int = 2500) -> None:
         T_wc = as_matrix(np.asarray(im["T_world_cam"], dtype=np.float64))
         dirs = (np.c_[uv, np.ones(len(uv))] @ Kinv.T) @ T_wc[:3, :3].T
         rays = np.c_[np.broadcast_to(T_wc[:3, 3], dirs.shape), dirs].astype(np.float32)
-        hit = rc.cast_rays(o3d.core.Tensor(rays))
+        hit = rc.cast_rays(o3d.core.Tensor(rays))  # pyright: ignore[reportCallIssue]
         t = hit["t_hit"].numpy()
         gid = hit["geometry_ids"].numpy().astype(np.int64)
         ok = np.isfinite(t)

@@ -40,10 +40,10 @@ def test_assign_by_position_and_interpolate() -> None:
 
 
 def test_lift_with_part_depth_and_metric_fallback() -> None:
-    F, H = 2, 1
+    F = 2
     rng = np.random.default_rng(0)
     hand = rng.uniform(-0.05, 0.05, (21, 3))  # metric landmarks, hand-centred
-    cam = hand + [0.02, 0.01, 0.55]
+    cam = hand + np.array([0.02, 0.01, 0.55])
     metric = np.repeat(hand[None, None], F, axis=0)
     kp = np.repeat(((cam @ K.T)[:, :2] / cam[:, 2:3])[None, None], F, axis=0)
     depth = np.array([[0.6], [np.nan]])
@@ -71,9 +71,11 @@ def test_nearest_part_is_the_papers_rule() -> None:
     F = 10
     centroids = np.zeros((F, 2, 3))
     centroids[:, 1] = [0.3, 0, 0]
-    tips = np.zeros((F, 2, 3)) + [0.25, 0, 0.02]
+    tips = np.zeros((F, 2, 3)) + np.array([0.25, 0, 0.02])
     tips[:3] = np.nan
-    part, agg = nearest_part(tips, centroids)
+    found = nearest_part(tips, centroids)
+    assert found is not None
+    part, agg = found
     assert part == 1 and agg.shape == (2,)
     assert nearest_part(np.full((F, 2, 3), np.nan), centroids) is None
 
@@ -87,7 +89,9 @@ def test_onset_and_stop() -> None:
     T[:, :3, :3] = Rotation.from_rotvec(np.outer(s, [0, 0, 1.0])).as_matrix()
     rng = np.random.default_rng(0)
     T[:, :3, 3] += rng.normal(0, 3e-4, (F, 3))
-    a, b = onset_and_stop(T, 0.1)
+    found = onset_and_stop(T, 0.1)
+    assert found is not None
+    a, b = found
     assert abs(a - 45) <= 3 and abs(b - 85) <= 3
     still = np.tile(np.eye(4), (F, 1, 1))
     still[:, :3, 3] += rng.normal(0, 3e-4, (F, 3))

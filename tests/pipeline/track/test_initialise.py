@@ -67,7 +67,7 @@ def test_matching_survives_duplicate_scan_points_and_finds_the_part() -> None:
         (desc + rng.normal(0, 2, desc.shape)).astype(np.float32),
     )
     matcher = Matcher(scene)
-    qi, ti = matcher.match(frame)
+    qi, _ = matcher.match(frame)
     assert len(qi) > 0.9 * n  # a plain ratio test would reject nearly all of them
     fits = initialise_parts(frame, matcher, K, [0, -1])
     assert 0 in fits and -1 not in fits

@@ -20,6 +20,7 @@ from pipeline.errors import R2R2RError
 from pipeline.geometry import as_matrix, from_matrix
 from pipeline.synthetic import build_example
 from pipeline.task import Workspace, stage_status
+from pipeline.task.sections._base import FrameRange, Pose
 from pipeline.task.sections.track import BadRange, PoseFix
 from pipeline.track import TrackWarning, run_track
 
@@ -111,10 +112,13 @@ def test_rerun_honours_fixes_and_bad_ranges_from_the_cache(toy: Workspace, tmp_p
             PoseFix(
                 part="toy",
                 frame=60,
-                T_world_part={"wxyz": tuple(pinned[:4]), "xyz": tuple(pinned[4:])},
+                T_world_part=Pose(
+                    wxyz=(pinned[0], pinned[1], pinned[2], pinned[3]),
+                    xyz=(pinned[4], pinned[5], pinned[6]),
+                ),
             )
         ]
-        task.track.bad = [BadRange(part="toy", frames={"start": 10, "stop": 15})]
+        task.track.bad = [BadRange(part="toy", frames=FrameRange(start=10, stop=15))]
         ws.save(task)
         assert stage_status(ws, "track") == "stale"
         result = run_track(ws)
@@ -126,7 +130,7 @@ def test_rerun_honours_fixes_and_bad_ranges_from_the_cache(toy: Workspace, tmp_p
     # Re-smoothed around the fix: the neighbours move towards it.
     assert tr["T_world_part"][59, 0, 4] > before[59, 0, 4]
     with pytest.raises(R2R2RError, match="nope"):
-        task.track.fixes = [PoseFix(part="nope", frame=1, T_world_part={})]
+        task.track.fixes = [PoseFix(part="nope", frame=1, T_world_part=Pose())]
         ws.save(task)
         run_track(ws)
 
