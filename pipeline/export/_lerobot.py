@@ -27,7 +27,7 @@ def lerobot_dataset_class() -> type[LeRobotDataset]:
     import av
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    av.logging.set_level(av.logging.ERROR)
+    av.logging.set_libav_level(av.logging.ERROR)  # lerobot restores the printing callback
     logging.getLogger("libav").setLevel(logging.ERROR)
     return LeRobotDataset
 

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from pipeline.export import DatasetSpec, RenderedEpisode, RobotKinematics, portable_mjcf
-from pipeline.geometry import as_matrix, compose, from_matrix, invert
+from pipeline.geometry import compose, from_matrix, invert
 
 os.environ.setdefault("MENAGERIE_ROOT", "/work/shared/menagerie")
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -50,10 +50,11 @@ def panda_kinematics() -> RobotKinematics:
 
 
 def make_spec(
-    *, cameras: tuple[str, ...] = ("front",), size: int = 48, action: str = "joint"
+    *, cameras: tuple[str, ...] = ("front",), size: int = 48, action: str = "joint", rate: int = 1
 ) -> DatasetSpec:
+    """The spec of :func:`make_episode` episodes; ``rate`` multiplies the 10 Hz control rate."""
     return DatasetSpec(
-        fps=FPS,
+        fps=FPS * rate,
         cameras=cameras,
         height=size,
         width=size,
@@ -173,21 +174,21 @@ def _fk_tcp(qpos: np.ndarray) -> np.ndarray:
     return out
 
 
-def episode_arrays(seed: int) -> dict[str, np.ndarray]:
-    """Kinematic arrays of one pick-and-place (no images)."""
+def episode_arrays(seed: int, rate: int = 1) -> dict[str, np.ndarray]:
+    """Kinematic arrays of one pick-and-place (no images): ``30 * rate`` frames at ``10 * rate`` Hz."""
     rng = np.random.default_rng(seed)
     start = np.array([0.5 + rng.uniform(-0.04, 0.04), rng.uniform(-0.1, 0.0), CUBE_HALF])
     goal = np.array([0.45 + rng.uniform(-0.04, 0.04), 0.18 + rng.uniform(-0.03, 0.03), CUBE_HALF])
     up = np.array([0.0, 0.0, 0.12])
     wps = [
-        _Waypoint(start + up, 5, 0.0, 0),
-        _Waypoint(start, 4, 0.0, 0),
-        _Waypoint(start, 3, 1.0, 1),
-        _Waypoint(start + up, 4, 1.0, 2),
-        _Waypoint(goal + up, 5, 1.0, 2),
-        _Waypoint(goal, 4, 1.0, 2),
-        _Waypoint(goal, 2, 0.0, 3),
-        _Waypoint(goal + up, 3, 0.0, 4),
+        _Waypoint(start + up, 5 * rate, 0.0, 0),
+        _Waypoint(start, 4 * rate, 0.0, 0),
+        _Waypoint(start, 3 * rate, 1.0, 1),
+        _Waypoint(start + up, 4 * rate, 1.0, 2),
+        _Waypoint(goal + up, 5 * rate, 1.0, 2),
+        _Waypoint(goal, 4 * rate, 1.0, 2),
+        _Waypoint(goal, 2 * rate, 0.0, 3),
+        _Waypoint(goal + up, 3 * rate, 0.0, 4),
     ]
     down = np.array([0.0, 1.0, 0.0, 0.0])  # TCP z pointing into the table
     qpos, gripper, phase = _ik_trajectory(wps, down)
@@ -211,9 +212,13 @@ def episode_arrays(seed: int) -> dict[str, np.ndarray]:
 
 
 def render(
-    arrays: dict[str, np.ndarray], cameras: tuple[str, ...], size: int
+    arrays: dict[str, np.ndarray], cameras: tuple[str, ...], size: int, *, visual: bool = False
 ) -> dict[str, np.ndarray]:
-    """``(T, size, size, 3) uint8`` frames per camera of the scene in each frame's state."""
+    """``(T, size, size, 3) uint8`` frames per camera of the scene in each frame's state.
+
+    ``visual`` draws the Panda's detailed visual meshes (slow on llvmpipe) instead of its
+    coarse collision meshes.
+    """
     model = _scene_model()
     data = mujoco.MjData(model)
     jadr = [
@@ -222,7 +227,7 @@ def render(
     ]
     cube_adr = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "cube")]
     opt = mujoco.MjvOption()
-    opt.geomgroup[:] = [1, 0, 0, 1, 0, 0]  # scene + coarse collision meshes: fast on llvmpipe
+    opt.geomgroup[:] = [1, 0, 1, 0, 0, 0] if visual else [1, 0, 0, 1, 0, 0]
     renderer = mujoco.Renderer(model, size, size)
     out = {c: np.empty((len(arrays["qpos"]), size, size, 3), np.uint8) for c in cameras}
     try:
@@ -246,13 +251,14 @@ def make_episode(
     *,
     seed: int | None = None,
     task: str = "put the cube on the right",
+    visual: bool = False,
 ) -> RenderedEpisode:
     seed = index + 1000 if seed is None else seed
-    a = episode_arrays(seed)
+    a = episode_arrays(seed, round(spec.fps / FPS))
     return RenderedEpisode(
         index=index,
         seed=seed,
-        images=render(a, spec.cameras, spec.height),
+        images=render(a, spec.cameras, spec.height, visual=visual),
         joint_names=JOINTS,
         qpos=a["qpos"],
         gripper=a["gripper"],
@@ -292,7 +298,3 @@ def cube_mesh() -> tuple[np.ndarray, np.ndarray]:
         dtype=np.int64,
     )
     return v, f
-
-
-def tcp_matrix(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    return as_matrix(arrays["T_world_eef"][:, 0].astype(np.float64))
