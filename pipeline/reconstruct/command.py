@@ -20,7 +20,9 @@ def run(args: argparse.Namespace) -> int:
     with tqdm_progress("reconstruct") as progress:
         r = run_reconstruct(ws, progress=progress)
     steps = ", ".join(f"{k} {v:.1f}s" for k, v in r.seconds.items())
-    print(f"registered {r.registered}/{r.images} images, mean reprojection {r.mean_reprojection_px:.2f} px")
+    print(
+        f"registered {r.registered}/{r.images} images, mean reprojection {r.mean_reprojection_px:.2f} px"
+    )
     print(f"points: {r.sparse_points} sparse, {r.dense_points} dense; scale from {r.scale_source}")
     print(f"parts found: {len(r.parts)} ({', '.join(r.parts)})")
     print(f"time: {steps} (total {sum(r.seconds.values()):.1f}s)")

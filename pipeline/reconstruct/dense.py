@@ -9,6 +9,9 @@ coloured, watertight-ish surface of the objects; the table slice and small
 floaters are removed.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 import threading
@@ -63,7 +66,9 @@ def choose_pairs(T_cam_world: F64) -> list[tuple[int, int]]:
 
 
 def _corners(lo: F64, hi: F64) -> F64:
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
 
 
 def _stereo_depth(
@@ -83,7 +88,15 @@ def _stereo_depth(
     D1 = np.array([k1[0], 0, 0, 0], np.float64)
     D2 = np.array([k1[1], 0, 0, 0], np.float64)
     R1, R2, P1, P2, _, _, _ = cv2.stereoRectify(
-        K[0], D1, K[1], D2, (w, h), T_r_l[:3, :3].copy(), T_r_l[:3, 3].reshape(3, 1).copy(), alpha=1, newImageSize=size
+        K[0],
+        D1,
+        K[1],
+        D2,
+        (w, h),
+        T_r_l[:3, :3].copy(),
+        T_r_l[:3, 3].reshape(3, 1).copy(),
+        alpha=1,
+        newImageSize=size,
     )
     # A pair whose epipole is near the image warps badly; its zoom gives it away.
     if not 0.4 < P1[0, 0] / (K[0][0, 0] * s) < 2.5:
@@ -108,7 +121,10 @@ def _stereo_depth(
     num = min(256, int(np.ceil((dmax - mind + 4) / 16.0)) * 16, span // 16 * 16)
     if num < 16:
         return None
-    maps = [cv2.initUndistortRectifyMap(K[i], d, R, P, size, cv2.CV_32FC1) for i, d, R, P in ((0, D1, R1, P1), (1, D2, R2, P2))]
+    maps = [
+        cv2.initUndistortRectifyMap(K[i], d, R, P, size, cv2.CV_32FC1)
+        for i, d, R, P in ((0, D1, R1, P1), (1, D2, R2, P2))
+    ]
     L = cv2.remap(left, *maps[0], cv2.INTER_LINEAR)
     Rr = cv2.remap(right, *maps[1], cv2.INTER_LINEAR)
     block = 5
@@ -146,7 +162,9 @@ def _stereo_depth(
     return depth, cv2.cvtColor(L, cv2.COLOR_BGR2RGB), Kr, T_rect_w
 
 
-def depth_support(xyz: F64, views: list[tuple[npt.NDArray[np.float32], F64, F64]], tol: float) -> npt.NDArray[np.int64]:
+def depth_support(
+    xyz: F64, views: list[tuple[npt.NDArray[np.float32], F64, F64]], tol: float
+) -> npt.NDArray[np.int64]:
     """How many depth maps see each ``(N, 3)`` world point on their surface (within ``tol`` metres)."""
     count = np.zeros(len(xyz), np.int64)
     for depth, K, T in views:
@@ -209,9 +227,25 @@ def fuse(
     for i, j in choose_pairs(T_cam_world):
         if cancel is not None and cancel.is_set():
             raise R2R2RError("reconstruction cancelled")
-        got = _stereo_depth(image(i), image(j), (K[i], K[j]), (float(k1[i]), float(k1[j])), T_cam_world[i], T_cam_world[j], (lo, hi))
+        got = _stereo_depth(
+            image(i),
+            image(j),
+            (K[i], K[j]),
+            (float(k1[i]), float(k1[j])),
+            T_cam_world[i],
+            T_cam_world[j],
+            (lo, hi),
+        )
         if got is None:
-            got = _stereo_depth(image(j), image(i), (K[j], K[i]), (float(k1[j]), float(k1[i])), T_cam_world[j], T_cam_world[i], (lo, hi))
+            got = _stereo_depth(
+                image(j),
+                image(i),
+                (K[j], K[i]),
+                (float(k1[j]), float(k1[i])),
+                T_cam_world[j],
+                T_cam_world[i],
+                (lo, hi),
+            )
         if got is None:
             continue
         depth, colour, Kr, T_rect_w = got
@@ -230,13 +264,19 @@ def fuse(
         views.append((depth, Kr, T_rect_w))
         fused += 1
     if fused == 0:
-        raise R2R2RError("no stereo pair gave depth (step: dense); take photos closer together around the objects")
+        raise R2R2RError(
+            "no stereo pair gave depth (step: dense); take photos closer together around the objects"
+        )
     mesh = volume.extract_triangle_mesh()
     v = np.asarray(mesh.vertices)
     if len(v) == 0:
         raise R2R2RError("the fused surface is empty (step: dense); scan closer to the objects")
     support = depth_support(v, views, 3 * voxel)
-    keep_v = np.all((v >= lo) & (v <= hi), axis=1) & (v[:, 2] > max(1.5 * voxel, TABLE_SLICE_M)) & (support >= min(MIN_SUPPORT, fused))
+    keep_v = (
+        np.all((v >= lo) & (v <= hi), axis=1)
+        & (v[:, 2] > max(1.5 * voxel, TABLE_SLICE_M))
+        & (support >= min(MIN_SUPPORT, fused))
+    )
     tri = np.asarray(mesh.triangles)
     mesh.remove_triangles_by_mask(~np.all(keep_v[tri], axis=1))
     mesh.remove_unreferenced_vertices()

@@ -5,6 +5,9 @@ open3d's point-to-point estimator with scaling); surfaces by the one-sided
 Chamfer distance from the reconstruction to the true mesh.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,7 +23,9 @@ def similarity(src: F64, dst: F64) -> F64:
     """``(4, 4)`` similarity ``s R x + t`` taking ``(N, 3)`` ``src`` points onto ``dst`` (least squares)."""
     a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(src, np.float64)))
     b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(dst, np.float64)))
-    corres = o3d.utility.Vector2iVector(np.c_[np.arange(len(src)), np.arange(len(src))].astype(np.int32))
+    corres = o3d.utility.Vector2iVector(
+        np.c_[np.arange(len(src)), np.arange(len(src))].astype(np.int32)
+    )
     est = o3d.pipelines.registration.TransformationEstimationPointToPoint(with_scaling=True)
     return np.asarray(est.compute_transformation(a, b, corres), np.float64)
 

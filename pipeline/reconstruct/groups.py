@@ -13,6 +13,9 @@ app's slider can call it live; :func:`apply_edits` re-applies the user's
 merge/split/rename/assign edits on top of a cut.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -82,19 +85,25 @@ class Hierarchy:
         return np.array(sorted(out), np.int64)
 
 
-def _lab(rgb: npt.NDArray[np.uint8]) -> F64:
-    lab = cv2.cvtColor(np.asarray(rgb, np.uint8).reshape(-1, 1, 3), cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+def _lab(rgb: npt.ArrayLike) -> F64:
+    lab = (
+        cv2.cvtColor(np.asarray(rgb, np.uint8).reshape(-1, 1, 3), cv2.COLOR_RGB2LAB)
+        .reshape(-1, 3)
+        .astype(np.float64)
+    )
     return lab * np.array([100.0 / 255.0, 1.0, 1.0]) - np.array([0.0, 128.0, 128.0])
 
 
-def build_hierarchy(xyz: F64, rgb: npt.NDArray[np.uint8], normal: F64) -> Hierarchy:
+def build_hierarchy(xyz: npt.ArrayLike, rgb: npt.ArrayLike, normal: npt.ArrayLike) -> Hierarchy:
     """The group tree of ``(N, 3)`` object points (table and background removed), metres.
 
     Raises:
         R2R2RError: when there are no points.
     """
     if len(xyz) == 0:
-        raise R2R2RError("no object points to group (step: part groups); scan the objects from closer")
+        raise R2R2RError(
+            "no object points to group (step: part groups); scan the objects from closer"
+        )
     xyz = np.asarray(xyz, np.float64)
     diag = float(np.linalg.norm(xyz.max(0) - xyz.min(0))) or 1.0
     sv = diag / SUPERVOXELS_PER_DIAGONAL
@@ -113,8 +122,12 @@ def build_hierarchy(xyz: F64, rgb: npt.NDArray[np.uint8], normal: F64) -> Hierar
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
 
     pairs = cKDTree(centre).query_pairs(1.9 * sv, output_type="ndarray")
-    a, b = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
-    n_obj, leaf_object = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False)
+    a, b = (
+        (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    )
+    n_obj, leaf_object = connected_components(
+        coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False
+    )
     colour = np.linalg.norm(lab[a] - lab[b], axis=1) / COLOUR_UNIT
     angle = np.degrees(np.arccos(np.clip(np.sum(nrm[a] * nrm[b], axis=1), -1.0, 1.0)))
     # Concave where the normals turn towards each other along the edge (LCCP's test).
@@ -199,7 +212,9 @@ def _node(token: str, h: Hierarchy) -> int:
     except ValueError:
         k = -1
     if not 0 <= k < h.nodes:
-        raise R2R2RError(f"task.reconstruct.part_edits names group '{token}', which the hierarchy lacks; use ids from assets/hierarchy.json")
+        raise R2R2RError(
+            f"task.reconstruct.part_edits names group '{token}', which the hierarchy lacks; use ids from assets/hierarchy.json"
+        )
     return k
 
 
@@ -229,7 +244,9 @@ def parts_at(h: Hierarchy, scale: float) -> list[PartDraft]:
     return drafts
 
 
-def apply_edits(h: Hierarchy, drafts: list[PartDraft], edits: Sequence[PartEdit]) -> list[PartDraft]:
+def apply_edits(
+    h: Hierarchy, drafts: list[PartDraft], edits: Sequence[PartEdit]
+) -> list[PartDraft]:
     """Re-apply the user's edits, in order, to the parts of a cut.
 
     ``merge``: the parts holding the named groups become one. ``split``: the
@@ -246,7 +263,9 @@ def apply_edits(h: Hierarchy, drafts: list[PartDraft], edits: Sequence[PartEdit]
         leaves = set(h.leaves_under(node).tolist())
         best = max(parts, key=lambda p: len(p.leaves & leaves))
         if not best.leaves & leaves:
-            raise R2R2RError(f"group '{group_id(node)}' is in no part at this cut scale; edit another group")
+            raise R2R2RError(
+                f"group '{group_id(node)}' is in no part at this cut scale; edit another group"
+            )
         return best
 
     for e in edits:
@@ -269,21 +288,25 @@ def apply_edits(h: Hierarchy, drafts: list[PartDraft], edits: Sequence[PartEdit]
             p = holder(k)
             inside = set(h.leaves_under(k).tolist()) & p.leaves
             if inside == p.leaves and k >= h.leaves:
-                a, b = (int(c) for c in h.children[k - h.leaves])
+                a, _b = (int(c) for c in h.children[k - h.leaves])
                 inside = set(h.leaves_under(a).tolist()) & p.leaves
                 k = a
             rest = p.leaves - inside
             if not rest or not inside:
                 continue
             p.leaves = rest
-            parts.insert(parts.index(p) + 1, PartDraft(e.name or f"{p.name}_split", p.role, [k], inside))
+            parts.insert(
+                parts.index(p) + 1, PartDraft(e.name or f"{p.name}_split", p.role, [k], inside)
+            )
         elif e.op == "rename":
             if not e.name:
                 raise R2R2RError("a 'rename' part edit needs a name; add one")
             holder(nodes[0]).name = e.name
         else:
             if e.role is None:
-                raise R2R2RError("an 'assign' part edit needs a role (part, table or background); add one")
+                raise R2R2RError(
+                    "an 'assign' part edit needs a role (part, table or background); add one"
+                )
             for k in nodes:
                 holder(k).role = e.role
     return parts

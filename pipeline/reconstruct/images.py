@@ -7,6 +7,9 @@ cut into equal stretches of accumulated image motion and the sharpest frame of
 each stretch is kept; frames much blurrier than the rest are dropped.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 import hashlib
@@ -176,7 +179,9 @@ def select_frames(
     return np.array(sorted(set(keep)), np.int64)
 
 
-def load_video(video: Path, out: Path, max_px: int, target: int = VIDEO_TARGET_FRAMES) -> ScanImages:
+def load_video(
+    video: Path, out: Path, max_px: int, target: int = VIDEO_TARGET_FRAMES
+) -> ScanImages:
     """Sample a scan video into working frames.
 
     Raises:
@@ -194,7 +199,9 @@ def load_video(video: Path, out: Path, max_px: int, target: int = VIDEO_TARGET_F
                 thumbs.append(small)
                 sharp.append(sharpness(small))
     except (av.error.FFmpegError, OSError, ValueError) as exc:  # type: ignore[attr-defined]
-        raise R2R2RError(f"scan video {video.name} cannot be decoded ({exc}); re-export it as MP4") from None
+        raise R2R2RError(
+            f"scan video {video.name} cannot be decoded ({exc}); re-export it as MP4"
+        ) from None
     if not thumbs:
         raise R2R2RError(f"scan video {video.name} has no frames; record the scan again")
     motion = np.zeros(len(thumbs))
@@ -229,10 +236,14 @@ def load_scan(scan: Path, out: Path, max_px: int) -> ScanImages:
     """
     if scan.is_file():
         if scan.suffix.lower() not in VIDEO_SUFFIXES:
-            raise R2R2RError(f"scan {scan.name} is neither a photo folder nor a video; use MP4 or photos")
+            raise R2R2RError(
+                f"scan {scan.name} is neither a photo folder nor a video; use MP4 or photos"
+            )
         return load_video(scan, out, max_px)
     if not scan.is_dir():
-        raise R2R2RError(f"scan {scan} not found; put the photos in inputs/scan/ or the video at inputs/scan.mp4")
+        raise R2R2RError(
+            f"scan {scan} not found; put the photos in inputs/scan/ or the video at inputs/scan.mp4"
+        )
     photos = [p for p in scan.iterdir() if p.suffix.lower() in PHOTO_SUFFIXES]
     videos = [p for p in scan.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES]
     if not photos and len(videos) == 1:

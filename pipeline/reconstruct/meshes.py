@@ -10,6 +10,9 @@ part frame (origin at the part's centroid, world axes), OBJ + MTL + PNG, which
 MuJoCo loads directly.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -50,7 +53,9 @@ def decimate(vertices: F64, faces: I64, triangles: int) -> tuple[F64, I64]:
     if len(faces) <= triangles:
         return vertices, faces
     v, f = fast_simplification.simplify(
-        np.asarray(vertices, np.float32), np.asarray(faces, np.int32), target_reduction=1.0 - triangles / len(faces)
+        np.asarray(vertices, np.float32),
+        np.asarray(faces, np.int32),
+        target_reduction=1.0 - triangles / len(faces),
     )
     return np.asarray(v, np.float64), np.asarray(f, np.int64)
 
@@ -109,7 +114,11 @@ def bake_texture(
     texel, prim, bary = _texel_surface(uv, faces, size)
     tri = faces[prim]
     w0 = 1.0 - bary[:, 0] - bary[:, 1]
-    p = w0[:, None] * vertices[tri[:, 0]] + bary[:, :1] * vertices[tri[:, 1]] + bary[:, 1:] * vertices[tri[:, 2]]
+    p = (
+        w0[:, None] * vertices[tri[:, 0]]
+        + bary[:, :1] * vertices[tri[:, 1]]
+        + bary[:, 1:] * vertices[tri[:, 2]]
+    )
     e1 = vertices[tri[:, 1]] - vertices[tri[:, 0]]
     e2 = vertices[tri[:, 2]] - vertices[tri[:, 0]]
     n = np.cross(e1, e2)
@@ -127,7 +136,9 @@ def bake_texture(
         u = view.K[0, 0] * pc[:, 0] / np.maximum(z, 1e-9) + view.K[0, 2]
         v = view.K[1, 1] * pc[:, 1] / np.maximum(z, 1e-9) + view.K[1, 2]
         h, w = view.image.shape[:2]
-        cand = np.flatnonzero((z > 0) & (cos > 0.15) & (u >= 0) & (u < w - 1) & (v >= 0) & (v < h - 1))
+        cand = np.flatnonzero(
+            (z > 0) & (cos > 0.15) & (u >= 0) & (u < w - 1) & (v >= 0) & (v < h - 1)
+        )
         if len(cand) == 0:
             continue
         d = to_cam[cand] / dist[cand, None]
@@ -147,7 +158,9 @@ def bake_texture(
     filled[texel[good]] = True
     tex = tex.reshape(size, size, 3)
     if filled.any():
-        _, (iy, ix) = ndimage.distance_transform_edt(~filled.reshape(size, size), return_indices=True)
+        _, (iy, ix) = ndimage.distance_transform_edt(
+            ~filled.reshape(size, size), return_indices=True
+        )
         tex = tex[iy, ix]
     return np.clip(np.round(tex), 0, 255).astype(np.uint8)
 
@@ -157,18 +170,27 @@ def texture_size(triangles: int) -> int:
     return int(np.clip(2 ** np.ceil(np.log2(np.sqrt(triangles) * 4)), 256, 1024))
 
 
-def write_render_mesh(folder: Path, vertices: F64, faces: I64, uv: F64, texture: npt.NDArray[np.uint8]) -> None:
+def write_render_mesh(
+    folder: Path, vertices: F64, faces: I64, uv: F64, texture: npt.NDArray[np.uint8]
+) -> None:
     """``render.obj`` + ``render.mtl`` + ``texture.png`` (vertices in the part frame)."""
     folder.mkdir(parents=True, exist_ok=True)
     material = trimesh.visual.material.SimpleMaterial(
-        image=Image.fromarray(texture), name="texture", diffuse=[255, 255, 255, 255], ambient=[255, 255, 255, 255]
+        image=Image.fromarray(texture),
+        name="texture",
+        diffuse=[255, 255, 255, 255],
+        ambient=[255, 255, 255, 255],
     )
     # OBJ's v axis points up; image rows point down.
     uv_obj = np.c_[uv[:, 0], 1.0 - uv[:, 1]]
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     mesh.visual = trimesh.visual.TextureVisuals(uv=uv_obj, material=material)
     out = trimesh.exchange.obj.export_obj(
-        mesh, include_texture=True, return_texture=True, mtl_name="render.mtl", include_normals=False
+        mesh,
+        include_texture=True,
+        return_texture=True,
+        mtl_name="render.mtl",
+        include_normals=False,
     )
     text, files = out  # type: ignore[misc]
     (folder / "render.obj").write_text(text)
@@ -197,7 +219,9 @@ def render_asset(
 def grasp_mesh(vertices: F64, faces: I64, triangles: int) -> trimesh.Trimesh:
     """Coarse, smooth, consistently wound surface for grasp sampling."""
     v, f = decimate(vertices, faces, triangles)
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32)))
+    m = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32))
+    )
     m = m.filter_smooth_taubin(number_of_iterations=10)
     m.remove_degenerate_triangles()
     m.remove_unreferenced_vertices()
@@ -207,11 +231,20 @@ def grasp_mesh(vertices: F64, faces: I64, triangles: int) -> trimesh.Trimesh:
 
 
 def render_views(
-    mesh_v: F64, mesh_f: I64, uv: F64, texture: npt.NDArray[np.uint8], K: F64, T_cam_world: F64, width: int, height: int
+    mesh_v: F64,
+    mesh_f: I64,
+    uv: F64,
+    texture: npt.NDArray[np.uint8],
+    K: F64,
+    T_cam_world: F64,
+    width: int,
+    height: int,
 ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_]]:
     """Ray-cast render of a textured mesh from one camera: ``(image RGB, mask)`` (for evaluation)."""
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(mesh_v.astype(np.float32)), o3d.core.Tensor(mesh_f.astype(np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(mesh_v.astype(np.float32)), o3d.core.Tensor(mesh_f.astype(np.uint32))
+    )
     rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
         o3d.core.Tensor(K), o3d.core.Tensor(T_cam_world), width, height
     )
@@ -225,5 +258,7 @@ def render_views(
     w0 = 1.0 - b[:, 0] - b[:, 1]
     t = w0[:, None] * uv[tri[:, 0]] + b[:, :1] * uv[tri[:, 1]] + b[:, 1:] * uv[tri[:, 2]]
     s = texture.shape[0]
-    out[ok] = np.clip(np.round(sample(texture, t[:, 0] * s - 0.5, t[:, 1] * s - 0.5)), 0, 255).astype(np.uint8)
+    out[ok] = np.clip(
+        np.round(sample(texture, t[:, 0] * s - 0.5, t[:, 1] * s - 0.5)), 0, 255
+    ).astype(np.uint8)
     return out, ok

@@ -13,6 +13,9 @@ three times the matching time). The feature count falls with the image count
 so exhaustive matching stays inside the time budget.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 import shutil
@@ -79,7 +82,9 @@ def _retrieval_pairs(db: pycolmap.Database, ids: list[int], k: int = 20) -> list
 
     rng = np.random.default_rng(0)
     descs = [np.asarray(db.read_descriptors(i).data, np.float32) for i in ids]
-    sample = np.concatenate([d[rng.choice(len(d), min(len(d), 200), replace=False)] for d in descs if len(d)])
+    sample = np.concatenate(
+        [d[rng.choice(len(d), min(len(d), 200), replace=False)] for d in descs if len(d)]
+    )
     words, _ = kmeans2(sample, 512, seed=0, minit="++", iter=10)
     from scipy.spatial import cKDTree
 
@@ -143,7 +148,9 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         seq = pycolmap.SequentialPairingOptions()
         seq.overlap = 15
         seq.quadratic_overlap = True
-        pycolmap.match_sequential(db_path, matching_options=match, pairing_options=seq, device=pycolmap.Device.cpu)
+        pycolmap.match_sequential(
+            db_path, matching_options=match, pairing_options=seq, device=pycolmap.Device.cpu
+        )
     else:
         with pycolmap.Database.open(db_path) as db:
             images = {im.image_id: im.name for im in db.read_all_images()}
@@ -153,7 +160,9 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         pair_file.write_text("".join(f"{images[ids[a]]} {images[ids[b]]}\n" for a, b in pairs))
         imported = pycolmap.ImportedPairingOptions()
         imported.match_list_path = str(pair_file)
-        pycolmap.match_image_pairs(db_path, matching_options=match, pairing_options=imported, device=pycolmap.Device.cpu)
+        pycolmap.match_image_pairs(
+            db_path, matching_options=match, pairing_options=imported, device=pycolmap.Device.cpu
+        )
     if cancel is not None and cancel.is_set():
         raise R2R2RError("reconstruction cancelled")
 
@@ -178,7 +187,9 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
     by_name = {im.name: im for im in rec.images.values() if im.has_pose}
     missing = [name for name in scan.names if name not in by_name]
     if len(by_name) < n / 2:
-        shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        shown = ", ".join(missing[:6]) + (
+            f" and {len(missing) - 6} more" if len(missing) > 6 else ""
+        )
         raise R2R2RError(
             f"only {len(by_name)} of {n} scan images could be registered (missing {shown}); "
             "retake the scan with more overlap between neighbouring photos"
@@ -198,7 +209,11 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         T[i, :3] = im.cam_from_world().matrix()
 
     with pycolmap.Database.open(db_path) as db:
-        desc_of = {im.image_id: np.asarray(db.read_descriptors(im.image_id).data) for im in rec.images.values() if im.has_pose}
+        desc_of = {
+            im.image_id: np.asarray(db.read_descriptors(im.image_id).data)
+            for im in rec.images.values()
+            if im.has_pose
+        }
     ids = list(rec.points3D.keys())
     xyz = np.zeros((len(ids), 3))
     rgb = np.zeros((len(ids), 3), np.uint8)

@@ -4,6 +4,9 @@ Everything is built in a temporary folder beside ``assets/`` and swapped in
 at the end, so a failure leaves the previous good assets untouched.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 import json
@@ -105,7 +108,13 @@ def run_reconstruct(
     return result
 
 
-def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None, cancel: threading.Event | None) -> ReconstructResult:
+def _build(
+    ws: Workspace,
+    out: Path,
+    settings: Any,
+    progress: ProgressFn | None,
+    cancel: threading.Event | None,
+) -> ReconstructResult:
     seconds: dict[str, float] = {}
     warnings: list[str] = []
     clock = [time.perf_counter()]
@@ -163,7 +172,8 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
     views = [
         View(
             image=cv2.cvtColor(
-                cv2.undistort(cv2.imread(str(scan.folder / n)), K, np.array([k1, 0, 0, 0])), cv2.COLOR_BGR2RGB
+                cv2.undistort(cv2.imread(str(scan.folder / n)), K, np.array([k1, 0, 0, 0])),
+                cv2.COLOR_BGR2RGB,
             ),
             K=K,
             T_cam_world=T,
@@ -172,7 +182,8 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
     ]
     occluders = o3d.t.geometry.RaycastingScene()
     occluders.add_triangles(
-        o3d.core.Tensor(pts.astype(np.float32)), o3d.core.Tensor(np.asarray(mesh.triangles).astype(np.uint32))
+        o3d.core.Tensor(pts.astype(np.float32)),
+        o3d.core.Tensor(np.asarray(mesh.triangles).astype(np.uint32)),
     )
     parts_doc: list[dict[str, Any]] = []
     part_index: dict[int, int] = {}
@@ -181,7 +192,9 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
             continue
         v, f = submesh(mesh, label, i)
         if len(f) < 20:
-            warnings.append(f"part {d.name} has too little surface for a mesh; merged into the background")
+            warnings.append(
+                f"part {d.name} has too little surface for a mesh; merged into the background"
+            )
             label[label == i] = -1
             continue
         pid = len(parts_doc)
@@ -209,7 +222,9 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
             }
         )
     if not parts_doc:
-        raise R2R2RError("no part is left after the edits (step: part groups); undo an 'assign' edit")
+        raise R2R2RError(
+            "no part is left after the edits (step: part groups); undo an 'assign' edit"
+        )
     # The largest part of each object is its body; the others hang from it (drawer -> cabinet).
     for p in parts_doc:
         same = [q for q in parts_doc if q["_object"] == p["_object"]]
@@ -217,12 +232,21 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
         p["parent"] = None if body is p else body["id"]
     for p in parts_doc:
         del p["_object"], p["_size"]
-    for i, d in enumerate(drafts):
+    for d in drafts:
         if d.role != "part":
             parts_doc.append(
-                {"id": len(parts_doc), "name": d.name, "role": d.role, "parent": None,
-                 "groups": [group_id(k) for k in d.nodes], "T_world_part": pose().tolist(), "extent": [0.0, 0.0, 0.0],
-                 "render_mesh": None, "texture": None, "grasp_mesh": None}
+                {
+                    "id": len(parts_doc),
+                    "name": d.name,
+                    "role": d.role,
+                    "parent": None,
+                    "groups": [group_id(k) for k in d.nodes],
+                    "T_world_part": pose().tolist(),
+                    "extent": [0.0, 0.0, 0.0],
+                    "render_mesh": None,
+                    "texture": None,
+                    "grasp_mesh": None,
+                }
             )
     point_part = np.array([part_index.get(int(k), -1) for k in label], np.int32)
     step("meshes")
@@ -255,7 +279,9 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
     _json(
         out / "table.json",
         {
-            "T_world_sfm": from_matrix(np.c_[np.r_[frame.R_world_sfm, np.zeros((1, 3))], T_world_sfm[:, 3]]).tolist(),
+            "T_world_sfm": from_matrix(
+                np.c_[np.r_[frame.R_world_sfm, np.zeros((1, 3))], T_world_sfm[:, 3]]
+            ).tolist(),
             "scale": scale,
             "plane_sfm": frame.plane_sfm.tolist(),
             "scale_source": source,
@@ -265,7 +291,14 @@ def _build(ws: Workspace, out: Path, settings: Any, progress: ProgressFn | None,
     k = 0
     for n, r in zip(sfm.names, reg, strict=True):
         if r:
-            images.append({"file": n, "registered": True, "K": sfm.K[reg][k].tolist(), "T_world_cam": from_matrix(np.linalg.inv(T_cw[k])).tolist()})
+            images.append(
+                {
+                    "file": n,
+                    "registered": True,
+                    "K": sfm.K[reg][k].tolist(),
+                    "T_world_cam": from_matrix(np.linalg.inv(T_cw[k])).tolist(),
+                }
+            )
             k += 1
         else:
             images.append({"file": n, "registered": False, "K": None, "T_world_cam": None})

@@ -7,6 +7,9 @@ where the cameras' optical axes pass closest to each other (the object the
 scan circles), dropped onto the plane.
 """
 
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -102,7 +105,12 @@ def find_table(xyz: F64, T_cam_sfm: F64) -> TableFrame:
             plane = -plane
         cams_above = np.mean(centres @ plane[:3] + plane[3] > 0)
         tilt = np.degrees(np.arccos(np.clip(plane[:3] @ up, -1, 1)))
-        if tilt < MAX_TILT_DEG and cams_above > 0.9 and len(inl) >= 30 and (best is None or len(inl) > best[0]):
+        if (
+            tilt < MAX_TILT_DEG
+            and cams_above > 0.9
+            and len(inl) >= 30
+            and (best is None or len(inl) > best[0])
+        ):
             best = (len(inl), plane)
         rest = np.delete(rest, np.asarray(inl, np.int64))
     if best is None:
@@ -136,14 +144,20 @@ def metric_scale(
     """
     if hint is not None and hint.kind == "two_points":
         if hint.point_a is None or hint.point_b is None:
-            raise R2R2RError("task.reconstruct.scale is 'two_points' but point_a or point_b is missing; set both")
+            raise R2R2RError(
+                "task.reconstruct.scale is 'two_points' but point_a or point_b is missing; set both"
+            )
         d = float(np.linalg.norm(np.subtract(hint.point_a, hint.point_b)))
         if d <= 1e-9:
-            raise R2R2RError("task.reconstruct.scale: point_a and point_b are the same point; pick two distinct points")
+            raise R2R2RError(
+                "task.reconstruct.scale: point_a and point_b are the same point; pick two distinct points"
+            )
         return hint.distance_m / d, "two_points"
     if hint is not None:
         if len(object_xyz_sfm) < 10:
-            raise R2R2RError("task.reconstruct.scale is 'object_extent' but no object was found; use 'two_points'")
+            raise R2R2RError(
+                "task.reconstruct.scale is 'object_extent' but no object was found; use 'two_points'"
+            )
         local = frame.to_world(object_xyz_sfm, 1.0)
         lo, hi = np.percentile(local, [1, 99], axis=0)
         lo[2] = 0.0

@@ -1,0 +1,191 @@
+"""Benchmark of ``r2r2r reconstruct``: registration, camera and surface accuracy, texture PSNR, time.
+
+Usage: ``python benchmarks/reconstruct.py [--size small|full] [--tasks a,b] [--no-co3d]``.
+
+Synthetic tasks (``pipeline.synthetic``): registered fraction, median camera
+rotation error after a similarity alignment to the true cameras, Chamfer
+distance from the reconstructed object surface to the true meshes (share of
+the objects' bounding-box diagonal) and PSNR of the textured meshes rendered
+from every third scan view (object pixels). Note: the texture is baked from all
+views, so the PSNR views are not strictly held back. Real capture
+(``../shared/data/co3d_apple``): registered images and rotation error.
+"""
+
+# open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
+# pyright: reportCallIssue=false, reportArgumentType=false, reportReturnType=false, reportAssignmentType=false, reportGeneralTypeIssues=false
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.geometry.poses import as_matrix  # noqa: E402
+from pipeline.reconstruct import run_reconstruct  # noqa: E402
+from pipeline.reconstruct.evaluate import (  # noqa: E402
+    camera_rotation_errors_deg,
+    chamfer_to_mesh,
+    load_gt_meshes,
+    psnr,
+)
+from pipeline.reconstruct.meshes import render_views  # noqa: E402
+from pipeline.task import Task, Workspace  # noqa: E402
+
+CO3D = ROOT.parent / "shared" / "data" / "co3d_apple"
+
+
+def _cams(assets: Path) -> tuple[list[str], dict[str, np.ndarray], dict[str, np.ndarray]]:
+    doc = json.loads((assets / "cameras.json").read_text())
+    T = {
+        im["file"]: as_matrix(np.asarray(im["T_world_cam"]))
+        for im in doc["images"]
+        if im["registered"]
+    }
+    K = {im["file"]: np.asarray(im["K"]) for im in doc["images"] if im["registered"]}
+    return [im["file"] for im in doc["images"]], T, K
+
+
+def synthetic(name: str, size: str) -> dict[str, float]:
+    from pipeline.synthetic import build_example
+
+    src = build_example(name, size=size)  # type: ignore[arg-type]
+    tmp = Path(tempfile.mkdtemp(prefix=f"bench-{name}-"))
+    try:
+        shutil.copytree(
+            src.root,
+            tmp / "t",
+            ignore=shutil.ignore_patterns("assets", "dataset", "plans", "track"),
+        )
+        ws = Workspace.open(tmp / "t")
+        t0 = time.perf_counter()
+        res = run_reconstruct(ws)
+        seconds = time.perf_counter() - t0
+        gt = json.loads((ws.ground_truth_dir / "scan_cameras.json").read_text())
+        gtT = {im["file"]: as_matrix(np.asarray(im["T_world_cam"])) for im in gt["images"]}
+        names, T, K = _cams(ws.assets_dir)
+        reg = [n for n in names if n in T]
+        errs, S = camera_rotation_errors_deg(
+            np.stack([T[n] for n in reg]), np.stack([gtT[n] for n in reg])
+        )
+        meshes = load_gt_meshes(ws.ground_truth_dir)
+        allv = np.concatenate([np.asarray(m.vertices) for m in meshes.values()])
+        diag = float(np.linalg.norm(allv.max(0) - allv.min(0)))
+        parts = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
+        samples, world_meshes = [], []
+        for p in parts:
+            if p["role"] != "part":
+                continue
+            m = trimesh.load(ws.assets_dir / p["render_mesh"], force="mesh", process=False)
+            assert isinstance(m, trimesh.Trimesh)
+            off = np.asarray(p["T_world_part"][4:])
+            samples.append(m.sample(4000) + off)
+            tex = np.asarray(m.visual.material.image.convert("RGB"))  # type: ignore[union-attr]
+            uv = np.asarray(m.visual.uv)  # type: ignore[union-attr]
+            world_meshes.append(
+                (
+                    np.asarray(m.vertices) + off,
+                    np.asarray(m.faces),
+                    np.c_[uv[:, 0], 1 - uv[:, 1]],
+                    tex,
+                )
+            )
+        pts = np.concatenate(samples) @ S[:3, :3].T + S[:3, 3]
+        chamfer = float(np.mean(chamfer_to_mesh(pts, list(meshes.values())))) / diag
+        import cv2
+
+        scores = []
+        for n in reg[::3]:
+            photo = cv2.cvtColor(cv2.imread(str(ws.scan_path() / n)), cv2.COLOR_BGR2RGB)
+            best_img = np.zeros_like(photo)
+            best_mask = np.zeros(photo.shape[:2], bool)
+            depth = np.full(photo.shape[:2], np.inf)
+            for v, f, uv, tex in world_meshes:
+                img, mask = render_views(
+                    v, f, uv, tex, K[n], np.linalg.inv(T[n]), photo.shape[1], photo.shape[0]
+                )
+                best_img[mask] = img[mask]
+                best_mask |= mask
+            del depth
+            scores.append(psnr(best_img, photo, best_mask))
+        return {
+            "registered": len(reg) / len(names),
+            "rot_med_deg": float(np.median(errs)),
+            "chamfer_rel": chamfer,
+            "psnr_db": float(np.nanmedian(scores)),
+            "parts": float(len(res.parts)),
+            "gt_parts": float(len(meshes)),
+            "seconds": seconds,
+        }
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def co3d() -> dict[str, float]:
+    tmp = Path(tempfile.mkdtemp(prefix="bench-co3d-"))
+    try:
+        ws = Workspace.create(tmp / "apple", Task(name="apple"))
+        shutil.copytree(CO3D, ws.root / "inputs" / "scan", ignore=shutil.ignore_patterns("*.npz"))
+        t0 = time.perf_counter()
+        run_reconstruct(ws)
+        seconds = time.perf_counter() - t0
+        names, T, _ = _cams(ws.assets_dir)
+        gt = np.load(CO3D / "gt_cameras.npz")
+        F = np.diag([-1.0, -1.0, 1.0])
+        order = sorted(p.name for p in CO3D.glob("*.jpg"))
+        gtT = {}
+        for i, n in enumerate(order):
+            M = np.eye(4)
+            M[:3, :3] = F @ gt["gtR"][i].T
+            M[:3, 3] = F @ gt["gtT"][i]
+            gtT[n] = np.linalg.inv(M)
+        reg = [n for n in names if n in T]
+        errs, _ = camera_rotation_errors_deg(
+            np.stack([T[n] for n in reg]), np.stack([gtT[n] for n in reg])
+        )
+        return {
+            "registered": float(len(reg)),
+            "images": float(len(names)),
+            "rot_med_deg": float(np.median(errs)),
+            "seconds": seconds,
+        }
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", default="small", choices=["small", "full"])
+    ap.add_argument(
+        "--tasks", default="pick_toy,mug_coffee_maker,open_drawer,turn_faucet,lift_box_bimanual"
+    )
+    ap.add_argument("--no-co3d", action="store_true")
+    args = ap.parse_args()
+    print("reconstruct benchmark (machine shared with other jobs: times are contended)")
+    for name in [t for t in args.tasks.split(",") if t]:
+        r = synthetic(name, args.size)
+        print(
+            f"{name:18s} registered {r['registered']:.0%} (>=95%)  rot median {r['rot_med_deg']:.2f} deg (<=1)  "
+            f"chamfer {r['chamfer_rel']:.2%} of diag (<=2%)  PSNR {r['psnr_db']:.1f} dB (>=22)  "
+            f"parts {r['parts']:.0f} (gt {r['gt_parts']:.0f})  {r['seconds']:.0f}s"
+        )
+    if not args.no_co3d and CO3D.is_dir():
+        r = co3d()
+        print(
+            f"co3d_apple         registered {r['registered']:.0f}/{r['images']:.0f} (>=18/20)  "
+            f"rot median {r['rot_med_deg']:.2f} deg (<=2)  {r['seconds']:.0f}s"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,87 @@
+"""The part hierarchy: objects split by gaps, parts by colour, edits re-applied."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.errors import R2R2RError
+from pipeline.reconstruct.groups import (
+    apply_edits,
+    build_hierarchy,
+    cut,
+    group_id,
+    part_labels,
+    parts_at,
+)
+from pipeline.task.sections.reconstruct import PartEdit
+
+
+def _box(centre, size, n, rgb, seed=0):
+    rng = np.random.default_rng(seed)
+    face = rng.integers(0, 6, n)
+    p = rng.uniform(-0.5, 0.5, (n, 3))
+    axis, sign = face // 2, np.where(face % 2, 0.5, -0.5)
+    p[np.arange(n), axis] = sign
+    normal = np.zeros((n, 3))
+    normal[np.arange(n), axis] = np.sign(sign)
+    return p * size + centre, np.tile(np.asarray(rgb, np.uint8), (n, 1)), normal
+
+
+def _scene():
+    a = _box([0, 0, 0.05], 0.1, 6000, [200, 40, 40])
+    b = _box([0.3, 0, 0.05], 0.1, 6000, [40, 40, 200], seed=1)
+    return tuple(np.concatenate(x) for x in zip(a, b, strict=True))
+
+
+def test_separate_objects_split_only_by_gaps():
+    xyz, rgb, n = _scene()
+    h = build_hierarchy(xyz, rgb, n)
+    assert len(cut(h, 1.0)) == 2
+    labels = part_labels(h, parts_at(h, 1.0))
+    left = xyz[:, 0] < 0.15
+    assert len(set(labels[left])) == 1 and len(set(labels[~left])) == 1
+    assert labels[left][0] != labels[~left][0]
+
+
+def test_colour_boundary_is_a_part_at_mid_scale_not_at_high_scale():
+    xyz, rgb, n = _box([0, 0, 0.05], 0.1, 8000, [200, 200, 200])
+    top = xyz[:, 2] > 0.07
+    rgb[top] = [30, 90, 30]
+    h = build_hierarchy(xyz, rgb, n)
+    parts = parts_at(h, 0.5)
+    assert len(parts) == 2
+    labels = part_labels(h, parts)
+    # Supervoxels straddling the colour edge go to one side: allow that sliver.
+    top_label = np.bincount(labels[top]).argmax()
+    assert np.mean(labels[top] == top_label) > 0.9 and np.mean(labels[~top] != top_label) > 0.9
+    assert len(parts_at(h, 0.99)) == 1
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=2, max_size=6))
+def test_coarser_scale_never_gives_more_groups(scales):
+    xyz, rgb, n = _scene()
+    h = build_hierarchy(xyz[::6], rgb[::6], n[::6])
+    counts = [len(cut(h, s)) for s in sorted(scales)]
+    assert counts == sorted(counts, reverse=True)
+
+
+def test_edits_merge_rename_assign_split():
+    xyz, rgb, n = _scene()
+    h = build_hierarchy(xyz, rgb, n)
+    parts = parts_at(h, 1.0)
+    a, b = (group_id(p.nodes[0]) for p in parts)
+    merged = apply_edits(h, parts, [PartEdit(op="merge", groups=[a, b], name="both")])
+    assert [p.name for p in merged] == ["both"]
+    split = apply_edits(h, merged, [PartEdit(op="split", groups=[b])])
+    assert len(split) == 2
+    renamed = apply_edits(h, parts, [PartEdit(op="rename", groups=[b], name="blue")])
+    assert "blue" in [p.name for p in renamed]
+    assigned = apply_edits(h, parts, [PartEdit(op="assign", groups=[a], role="background")])
+    assert sum(p.role == "part" for p in assigned) == 1
+    assert (part_labels(h, assigned) == -1).sum() > 0
+    with pytest.raises(R2R2RError, match="g999999"):
+        apply_edits(h, parts, [PartEdit(op="rename", groups=["g999999"], name="x")])
