@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -28,7 +29,7 @@ from mink import get_subtree_geom_ids
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-from ..geometry import as_matrix, from_matrix, invert, rotation_angle_deg, transform_points
+from ..geometry import as_matrix, from_matrix, rotation_angle_deg
 from .robots import ArmSpec, RobotSpec, kinematic_model
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +67,15 @@ class GripperGeometry:
     @property
     def all_points(self) -> FloatArray:
         return np.concatenate(self.points, axis=0)
+
+    @functools.cached_property
+    def surface(self) -> FloatArray:
+        """``(N, 3)`` points on the geoms' hull surfaces (for gripper-gripper tests)."""
+        out = []
+        for pts in self.points:
+            hull = trimesh.convex.convex_hull(pts)
+            out.append(np.asarray(trimesh.sample.sample_surface(hull, 80, seed=0)[0], np.float64))
+        return np.concatenate([*out, self.all_points])
 
     def contains(
         self, p: FloatArray, margin: float = 0.001, *, jaws: bool = True
@@ -147,6 +157,7 @@ def _geom_points(model: mujoco.MjModel, g: int) -> FloatArray:
     return np.zeros((0, 3))
 
 
+@functools.lru_cache(maxsize=8)
 def gripper_geometry(robot: RobotSpec, arm: ArmSpec) -> GripperGeometry:
     """The hand's collision geoms, jaws open, as convex hulls in the TCP frame.
 
@@ -326,18 +337,25 @@ def gripper_hits(
         around: Part poses at which the gripper must stay above the table (z >= 0)
             and clear of the other objects' points.
     """
-    if gripper.contains(transform_points(invert(T_part_tcp), part_points)).any():
+    M_part_tcp = as_matrix(T_part_tcp)
+    if gripper.contains(_to_local(M_part_tcp, part_points)).any():
         return "part"
     tcp_points = gripper.all_points
     for where in around:
-        T_world_tcp = as_matrix(where.T_world_part) @ as_matrix(T_part_tcp)
-        if np.min(tcp_points @ T_world_tcp[2, :3] + T_world_tcp[2, 3]) < 0.0:
+        M = as_matrix(where.T_world_part) @ M_part_tcp
+        if np.min(tcp_points @ M[2, :3] + M[2, 3]) < 0.0:
             return "table"
-        if len(where.obstacles):
-            local = transform_points(invert(from_matrix(T_world_tcp)), where.obstacles)
-            if gripper.contains(local, jaws=where.open_jaws).any():
-                return "object"
+        if (
+            len(where.obstacles)
+            and gripper.contains(_to_local(M, where.obstacles), jaws=where.open_jaws).any()
+        ):
+            return "object"
     return None
+
+
+def _to_local(M_a_b: FloatArray, p_a: FloatArray) -> FloatArray:
+    """``(N, 3)`` points from frame a into frame b, given the ``(4, 4)`` matrix ``T_a_b``."""
+    return (p_a - M_a_b[:3, 3]) @ M_a_b[:3, :3]
 
 
 def sample_grasps(

@@ -25,8 +25,9 @@ import numpy as np
 import numpy.typing as npt
 import trimesh
 from mink import get_subtree_geom_ids
+from scipy.spatial.transform import Rotation
 
-from ..geometry import from_matrix, rotation_angle_deg
+from ..geometry import from_matrix
 from .robots import RobotSpec, robot_mjspec
 
 FloatArray = npt.NDArray[np.float64]
@@ -222,9 +223,12 @@ class IkScene:
     def hits(self, data: mujoco.MjData) -> list[Hit]:
         """Robot geometry penetrating the table, an obstacle part or the other arm (kinematics must be current)."""
         mujoco.mj_collision(self.model, data)
+        n = data.ncon
+        if n == 0 or np.all(data.contact.dist[:n] > -PENETRATION_M):
+            return []
         out = []
         m = self.model
-        for c in data.contact[: data.ncon]:
+        for c in data.contact[:n]:
             if c.dist > -PENETRATION_M:
                 continue
             a, b = int(c.geom1), int(c.geom2)
@@ -309,12 +313,23 @@ class ArmTracker:
         out[:, :4] *= np.where(out[:, :1] < 0, -1.0, 1.0)
         return out
 
-    def errors(self, targets: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Per arm TCP position error (m) and rotation error (deg) against ``targets (E, 7)``."""
-        now = self.tcp()
-        return np.linalg.norm(now[:, 4:] - targets[:, 4:], axis=1), rotation_angle_deg(
-            now[:, :4], targets[:, :4]
+    def errors(
+        self, targets: FloatArray, R_targets: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Per arm TCP position error (m) and rotation error (deg) against ``targets (E, 7)``.
+
+        ``R_targets (E, 3, 3)``, the targets' rotation matrices, may be passed to save the conversion.
+        """
+        d = self.data
+        R_t = (
+            Rotation.from_quat(targets[:, :4], scalar_first=True).as_matrix()
+            if R_targets is None
+            else R_targets
         )
+        pos = np.linalg.norm(d.site_xpos[self._sites] - targets[:, 4:], axis=1)
+        R_now = d.site_xmat[self._sites].reshape(-1, 3, 3)
+        cos = (np.sum(R_now * R_t, axis=(1, 2)) - 1.0) / 2.0
+        return pos, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
     def step(self, targets: FloatArray, active: npt.ArrayLike | None = None) -> None:
         """Advance one control period towards ``targets (E, 7)`` (TCP poses).
@@ -328,11 +343,12 @@ class ArmTracker:
                 task.set_target(mink.SE3(np.asarray(targets[i], np.float64)))
                 tasks.append(task)
         sub = self.dt / SUBSTEPS
+        R_targets = Rotation.from_quat(targets[:, :4], scalar_first=True).as_matrix()
         for _ in range(SUBSTEPS):
             v = mink.solve_ik(self.config, tasks, sub, SOLVER, damping=1e-5, limits=self.limits)
             v[self._frozen] = 0.0
             self.config.integrate_inplace(v, sub)
-            pos, rot = self.errors(targets)
+            pos, rot = self.errors(targets, R_targets)
             if np.all(pos[mask] < POS_TOL_M) and np.all(np.radians(rot[mask]) < ROT_TOL_RAD):
                 break
 

@@ -12,6 +12,7 @@ IK rollout (trying the next-best grasp when one fails).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import permutations
 
@@ -28,7 +29,14 @@ from ..task.sections import Pose
 from ..task.sections.plan import GraspChoice, Placement, PlanSettings
 from ._inputs import Demo, Joint
 from .episode import ArmGoal, EpisodePlan, Rejection, place_obstacles, plan_episode
-from .grasps import Grasp, Surroundings, gripper_geometry, sample_grasps, tcp_pose
+from .grasps import (
+    Grasp,
+    GripperGeometry,
+    Surroundings,
+    gripper_geometry,
+    sample_grasps,
+    tcp_pose,
+)
 from .ik import ArmTracker, IkScene, convex_pieces
 from .interpolate import (
     interpolate_trajectory,
@@ -51,7 +59,9 @@ OUTWARD_TILT = 0.0  # preferred approach: straight down, tilted this much away f
 POINT_SPACING_M = 0.008
 MAX_POINTS = 4000
 AROUND_FRAMES = 6  # demo frames of the transport at which a grasp must be collision-free
-BIMANUAL_SEPARATION_M = 0.15  # between the two arms' grasp centres
+BIMANUAL_MIN_GAP_M = 0.05  # between the two arms' grasp centres
+PAIR_CHECKS = 2000
+GRIPPER_GAP_M = 0.015  # free space kept between the two grippers of a bimanual grasp
 BIMANUAL_POOL = 96  # grasps sampled per hand before pairing
 NEAR_M = 0.15  # objects this close (horizontally) to a grasp set the lift-over height
 
@@ -147,7 +157,7 @@ class PlanProblem:
                 [centre[0], centre[1], 0.0],
             )
             self.T_world_base = compose(T_world_centre, np.asarray(robot.T_center_base))
-        self.arm_bases = self._arm_bases()
+        self.arm_bases, self.home_tcp = self._home()
         self.hands = self._assign_arms()
         self.objects = self._placed_objects()
         scene = IkScene(
@@ -156,7 +166,6 @@ class PlanProblem:
             {p: convex_pieces(demo.part(p).mesh) for p in self.obstacle_ids},
         )
         self.tracker = ArmTracker(scene, 1.0 / self.hz)
-        self.home_tcp = self._home_tcp()
         self.slow = self._slow_down()
         self.hands = [self._reachable_first(h) for h in self.hands]
 
@@ -204,18 +213,20 @@ class PlanProblem:
         toward = _unit(total) if np.linalg.norm(total) > 0.3 else None
         return centre, (toward if toward is not None else np.array([-1.0, 0.0]))
 
-    def _arm_bases(self) -> FloatArray:
+    def _home(self) -> tuple[FloatArray, FloatArray]:
+        """Per arm, where its first joint sits and its TCP pose, with the robot at home."""
         model = kinematic_model(self.robot, self.T_world_base)
         data = mujoco.MjData(model)
         data.qpos[:] = self.robot.home
         mujoco.mj_kinematics(model, data)
-        return np.array(
-            [data.xpos[model.jnt_bodyid[model.joint(a.joints[0]).id]] for a in self.robot.arms]
-        )
-
-    def _home_tcp(self) -> FloatArray:
-        self.tracker.reset()
-        return self.tracker.tcp()
+        arms = self.robot.arms
+        bases = np.array([data.xpos[model.jnt_bodyid[model.joint(a.joints[0]).id]] for a in arms])
+        tcp = np.zeros((len(arms), 7))
+        for i, a in enumerate(arms):
+            s = model.site(a.tcp_site).id
+            mujoco.mju_mat2Quat(tcp[i, :4], data.site_xmat[s])
+            tcp[i, 4:] = data.site_xpos[s]
+        return bases, tcp
 
     def _assign_arms(self) -> list[HandTask]:
         events = list(self.demo.events)
@@ -252,17 +263,21 @@ class PlanProblem:
             for e, arm in zip(events, best[1], strict=True)
         ]
         if len(events) == 2 and not any(g.pinned for pool in pools for g in pool):
-            pools = self._pair_up(events, pools, k)
+            pools = self._pair_up(events, best[1], pools, k)
         return [
             HandTask(e.hand, e.part, arm, tuple(p))
             for e, arm, p in zip(events, best[1], pools, strict=True)
         ]
 
-    def _pair_up(self, events: list, pools: list[list[Grasp]], k: int) -> list[list[Grasp]]:
-        """Best ``k`` grasp pairs of a bimanual task whose centres are ``BIMANUAL_SEPARATION_M`` apart.
+    def _pair_up(
+        self, events: list, arms: Sequence[int], pools: list[list[Grasp]], k: int
+    ) -> list[list[Grasp]]:
+        """Best ``k`` grasp pairs of a bimanual task whose open grippers do not overlap.
 
-        Both lists come back aligned (attempt ``t`` uses pair ``t``).
+        Checked at the demo's grasp and release; both lists come back aligned
+        (attempt ``t`` uses pair ``t``).
         """
+        geometry = [gripper_geometry(self.robot, self.robot.arms[a]) for a in arms]
         centres = [
             np.array(
                 [
@@ -277,15 +292,42 @@ class PlanProblem:
             np.array([g.score for g in pools[0]])[:, None]
             + np.array([g.score for g in pools[1]])[None]
         )
-        cost = np.where(gap >= BIMANUAL_SEPARATION_M, cost, np.inf)
-        order = [np.unravel_index(i, cost.shape) for i in np.argsort(cost, axis=None)[:k]]
-        order = [(int(i), int(j)) for i, j in order if np.isfinite(cost[i, j])]
+        cost = np.where(gap >= BIMANUAL_MIN_GAP_M, cost, np.inf)
+        order: list[tuple[int, int]] = []
+        for flat in np.argsort(cost, axis=None)[:PAIR_CHECKS]:
+            i, j = (int(v) for v in np.unravel_index(flat, cost.shape))
+            if len(order) >= k or not np.isfinite(cost[i, j]):
+                break
+            pair = (pools[0][i], pools[1][j])
+            if not any(
+                self._grippers_overlap(events, arms, geometry, pair, f) for f in (self.g0, self.r0)
+            ):
+                order.append((i, j))
         if not order:
             raise R2R2RError(
-                f"no two grasps of the bimanual task are {100 * BIMANUAL_SEPARATION_M:.0f} cm apart; "
+                "no two grasps of the bimanual task keep the grippers apart; "
                 "pin one grasp per hand in the app (task.plan.grasps)"
             )
         return [[pools[0][i] for i, _ in order], [pools[1][j] for _, j in order]]
+
+    def _grippers_overlap(
+        self,
+        events: list,
+        arms: Sequence[int],
+        geometry: Sequence[GripperGeometry],
+        pair: tuple[Grasp, Grasp],
+        frame: int,
+    ) -> bool:
+        d = self.demo
+        T = []
+        for e, a, g in zip(events, arms, pair, strict=True):
+            T_world_part = d.T_world_part[frame, d.index(e.part)]
+            T.append(compose(T_world_part, self._best_flip(g, a, T_world_part)))
+        for me, other in ((0, 1), (1, 0)):
+            local = transform_points(compose(invert(T[me]), T[other]), geometry[other].surface)
+            if geometry[me].contains(local, margin=-GRIPPER_GAP_M).any():
+                return True
+        return False
 
     def _grasps_for(self, hand: str, part: str, g: int, r: int, arm: int, k: int) -> list[Grasp]:
         name = self.names[part]
@@ -378,8 +420,10 @@ class PlanProblem:
         """``T_part_tcp`` of ``g`` or of its jaw-swapped twin, whichever turns the wrist less from home."""
         arm = self.robot.arms[arm_index]
         tcps = [tcp_pose(o.T_part_grasp, o.width, arm.jaw_offset) for o in (g, g.flipped())]
+        R_home = Rotation.from_quat(self.home_tcp[arm_index, :4], scalar_first=True)
+        R_part = Rotation.from_quat(T_world_part[:4], scalar_first=True)
         turn = [
-            float(rotation_angle_deg(compose(T_world_part, t)[:4], self.home_tcp[arm_index, :4]))
+            (R_home.inv() * R_part * Rotation.from_quat(t[:4], scalar_first=True)).magnitude()
             for t in tcps
         ]
         return tcps[int(np.argmin(turn))]
