@@ -54,7 +54,7 @@ def _write(root: Path, name: str, spec, ep, n: int, every: int) -> tuple[float, 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--visual", action="store_true")
     args = parser.parse_args()
