@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..geometry.poses import compose, pose
+from ..geometry.poses import compose, invert, pose, transform_points
 from ._hand import HandPose
 from ._meshes import PartMesh, box, cylinder, sphere, textured_part, torus
 from ._meshes import compose as merge
@@ -80,6 +80,7 @@ class TaskScene:
     moved_part: str
     target: tuple[float, float, float]
     demo_distance: float = 0.65
+    demo_elevation_deg: float = 42.0
     scan_distance: float = 0.55
     joints: list[Joint] = field(default_factory=list)
     joint_values: tuple[float, float] | None = None
@@ -95,6 +96,28 @@ class TaskScene:
     @property
     def part_names(self) -> list[str]:
         return [p.name for p in self.parts]
+
+    def root_of(self, part: str) -> str:
+        """The top-level object a part belongs to (itself when it has no parent)."""
+        while (parent := self.parents[part]) is not None:
+            part = parent
+        return part
+
+    def largest_extent(self) -> float:
+        """Bounding-box diagonal (metres) of the largest object, its parts included, in its own axes.
+
+        What a person would measure with a ruler and type in as the scale hint.
+        """
+        corners: dict[str, list[np.ndarray]] = {}
+        for p in self.parts:
+            root = self.root_of(p.name)
+            T_root_part = compose(
+                invert(self.T_world_part_scan[root]), self.T_world_part_scan[p.name]
+            )
+            corners.setdefault(root, []).append(transform_points(T_root_part, p.vertices))
+        return max(
+            float(np.linalg.norm(np.ptp(np.concatenate(v), axis=0))) for v in corners.values()
+        )
 
     def carry_fraction(self, t: float) -> float:
         return phase(t, *T_CARRY)
@@ -421,6 +444,7 @@ def lift_box_bimanual(rng: np.random.Generator, tex: int) -> TaskScene:
         moved_part="box",
         target=(0.0, 0.04, 0.08),
         demo_distance=0.8,
+        demo_elevation_deg=50.0,
         scan_distance=0.62,
     )
 

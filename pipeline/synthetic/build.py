@@ -28,6 +28,7 @@ from ..geometry.poses import compose, invert, transform_points
 from ..progress import ProgressFn, report
 from ..task import Task, Workspace
 from ..task.sections.plan import Placement, PlanSettings
+from ..task.sections.reconstruct import ReconstructSettings, ScaleHint
 from ._hand import HandPose, hand_capsules
 from ._io import save_jpeg, save_json, save_npz, write_video
 from ._motion import look_at
@@ -174,9 +175,9 @@ def scan_cameras(scene: TaskScene, rng: np.random.Generator, n: int) -> list[np.
 
 
 def demo_camera(scene: TaskScene, rng: np.random.Generator) -> np.ndarray:
-    """A static camera in front of the table, 0.55-0.8 m away, looking down at ~42 degrees."""
+    """A static camera in front of the table, 0.55-0.8 m away, looking down at ~42-50 degrees."""
     az = np.radians(-90 + rng.uniform(-12, 12))
-    elev = np.radians(42 + rng.uniform(-4, 4))
+    elev = np.radians(scene.demo_elevation_deg + rng.uniform(-4, 4))
     dist = scene.demo_distance
     target = np.asarray(scene.target) + np.array([0.0, 0.0, -0.02])
     eye = target + dist * np.array(
@@ -222,14 +223,16 @@ def _build(
     rng = np.random.default_rng([seed, EXAMPLES.index(name)])
     scene = BUILDERS[name](rng, size.texture)
     env = _environment(rng, size)
-    roots = {scene.moved_part}
-    while scene.parents[next(iter(roots))] is not None:
-        roots = {scene.parents[next(iter(roots))] or ""}
+    # What a person would type in: the instruction, bimanual, a ruler-measured scale hint and
+    # default placements for the object they moved.
     task = Task(
         name=name,
         instruction=scene.instruction,
         bimanual=scene.bimanual,
-        plan=PlanSettings(placements={r: Placement() for r in sorted(roots)}),
+        reconstruct=ReconstructSettings(
+            scale=ScaleHint(kind="object_extent", distance_m=round(scene.largest_extent(), 3))
+        ),
+        plan=PlanSettings(placements={scene.root_of(scene.moved_part): Placement()}),
     )
     ws = Workspace.create(root, task)
     gt = ws.ground_truth_dir

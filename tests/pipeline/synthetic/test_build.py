@@ -72,7 +72,10 @@ def _meshes(ws: Workspace) -> dict[str, trimesh.Trimesh]:
 def test_layout_and_task(mug: Workspace) -> None:
     task = mug.load()
     assert task.name == "mug_coffee_maker" and not task.bimanual
-    assert "mug" in task.instruction and "mug" in task.plan.placements
+    assert "mug" in task.instruction and list(task.plan.placements) == ["mug"]
+    # The ruler-measured hint a person would give: the coffee maker's bounding-box diagonal.
+    assert task.reconstruct.scale is not None
+    assert task.reconstruct.scale.distance_m == pytest.approx(np.linalg.norm([0.245, 0.20, 0.30]), abs=0.01)
     gt = mug.ground_truth_dir
     for f in (
         "scene.json",
