@@ -112,6 +112,10 @@ class ValidationReport:
             ("follow_deg", lambda e: _fmt(e.metrics.get("follow_deg", np.nan))),
             ("table_mm", lambda e: _fmt(e.metrics.get("table_m", np.nan) * 1e3)),
             ("img_std", lambda e: _fmt(e.metrics.get("image_std", np.nan))),
+            (
+                "physics",
+                lambda e: {1.0: "ok", 0.0: "fail"}.get(e.metrics.get("physics_ok", np.nan), "-"),
+            ),
             ("result", lambda e: "ok" if e.ok else "FAIL"),
         ]
         rows = [[name for name, _ in cols]] + [[f(e) for _, f in cols] for e in self.episodes]
@@ -327,6 +331,10 @@ def _check_episode(
             problems.append(
                 f"robot {-clearance.min() * 1e3:.1f} mm inside the table at frames {_runs(below)}"
             )
+
+    # The optional physics check's verdict, when generate ran it (informative, not a failure).
+    if er is not None and er.physics is not None:
+        metrics["physics_ok"] = 1.0 if er.physics.get("ok") else 0.0
 
     # Images.
     if images and len(rows):

@@ -183,3 +183,34 @@ def test_sigkill_anywhere_then_resume_gives_exactly_the_episodes(
     ]
     assert leftovers == []
     assert not (ws.root / "dataset.partial").exists() and not (ws.root / "dataset.old").exists()
+
+
+def test_an_error_inside_lerobot_drops_only_that_episode(
+    tmp_path: Path,
+    spec: DatasetSpec,
+    episodes: list[RenderedEpisode],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    original = LeRobotDatasetMetadata.save_episode
+    calls = [0]
+
+    def flaky(self: LeRobotDatasetMetadata, *args: object, **kwargs: object) -> None:
+        calls[0] += 1
+        if calls[0] == 3:  # the third episode fails after its data and video were written
+            raise OSError("disk hiccup")
+        original(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(LeRobotDatasetMetadata, "save_episode", flaky)
+    ws = new_workspace(tmp_path)
+    w = DatasetWriter.open(ws, spec, resume=False, checkpoint_every=2)
+    w.write_episode(episodes[0])
+    w.write_episode(episodes[1])  # committed here
+    with pytest.raises(OSError, match="disk hiccup"):
+        w.write_episode(episodes[2])
+    assert w.done_episodes() == {0, 1}
+    w.write_episode(episodes[2])  # retried in a fresh LeRobot session
+    w.close()
+    assert sorted(_by_index(ws.dataset_dir)) == [0, 1, 2]
+    assert validate_dataset(ws.dataset_dir, images=False).ok
