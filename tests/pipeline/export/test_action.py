@@ -27,7 +27,11 @@ def _spec(action: str, n_eef: int = 1) -> DatasetSpec:
 
 def _episode(seed: int, t: int, n_eef: int = 1) -> RenderedEpisode:
     rng = np.random.default_rng(seed)
-    quat = Rotation.random(t * n_eef, rng=seed).as_quat(scalar_first=True).reshape(t, n_eef, 4)
+    quat = (
+        Rotation.random(t * n_eef, rng=np.random.default_rng(seed))
+        .as_quat(scalar_first=True)
+        .reshape(t, n_eef, 4)
+    )
     eef = np.concatenate([quat, rng.uniform(-1, 1, (t, n_eef, 3))], axis=-1).astype(np.float32)
     return RenderedEpisode(
         index=0,
