@@ -102,6 +102,10 @@ def build_example(
         seed: Everything random (textures, cameras, blur) follows it.
         progress: Optional progress callback (stage ``"demo"``).
 
+    A folder built with other parameters or an older code version is rebuilt
+    from scratch and swapped in whole (stage outputs in it go too: they were
+    made from inputs that no longer exist).
+
     Raises:
         R2R2RError: for an unknown name or size, or a root that holds something else.
     """
@@ -119,8 +123,13 @@ def build_example(
             raise R2R2RError(
                 f"{path} exists and is not a synthetic example; pass another root or remove it"
             )
+        # Under the lock no one else builds here: leftovers of killed builds can go.
+        for stale in [
+            *path.parent.glob(f".{path.name}.build-*"),
+            *path.parent.glob(f".{path.name}.old-*"),
+        ]:
+            shutil.rmtree(stale, ignore_errors=True)
         tmp = path.parent / f".{path.name}.build-{os.getpid()}"
-        shutil.rmtree(tmp, ignore_errors=True)
         try:
             _build(name, tmp, SIZES[size], int(seed), params, progress)
             old = path.parent / f".{path.name}.old-{os.getpid()}"

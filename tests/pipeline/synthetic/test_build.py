@@ -75,7 +75,9 @@ def test_layout_and_task(mug: Workspace) -> None:
     assert "mug" in task.instruction and list(task.plan.placements) == ["mug"]
     # The ruler-measured hint a person would give: the coffee maker's bounding-box diagonal.
     assert task.reconstruct.scale is not None
-    assert task.reconstruct.scale.distance_m == pytest.approx(np.linalg.norm([0.245, 0.20, 0.30]), abs=0.01)
+    assert task.reconstruct.scale.distance_m == pytest.approx(
+        np.linalg.norm([0.245, 0.20, 0.30]), abs=0.01
+    )
     gt = mug.ground_truth_dir
     for f in (
         "scene.json",
