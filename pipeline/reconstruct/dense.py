@@ -30,6 +30,7 @@ PAIR_ANGLE_DEG = 12.0
 STEREO_PX = 800
 VOXELS_PER_SIDE = 160
 MIN_SUPPORT = 2
+EDGE_PX = 0
 TABLE_SLICE_M = 0.006
 MIN_COMPONENT = 0.05
 
@@ -49,8 +50,8 @@ class DenseResult:
     pairs: int
 
 
-def choose_pairs(T_cam_world: F64) -> list[tuple[int, int]]:
-    """For each camera, its partner: the one whose axis is nearest ``PAIR_ANGLE_DEG`` away (between 4 and 30)."""
+def choose_pairs(T_cam_world: F64, partners: int = 2) -> list[tuple[int, int]]:
+    """For each camera, its ``partners`` partners: those whose axes are nearest ``PAIR_ANGLE_DEG`` away (4 to 30)."""
     fwd = T_cam_world[:, 2, :3]
     cos = np.clip(fwd @ fwd.T, -1.0, 1.0)
     ang = np.degrees(np.arccos(cos))
@@ -59,9 +60,9 @@ def choose_pairs(T_cam_world: F64) -> list[tuple[int, int]]:
         cost = np.abs(ang[i] - PAIR_ANGLE_DEG)
         cost[(ang[i] < 4.0) | (ang[i] > 30.0)] = np.inf
         cost[i] = np.inf
-        j = int(np.argmin(cost))
-        if np.isfinite(cost[j]):
-            pairs.append((i, j))
+        for j in np.argsort(cost)[:partners]:
+            if np.isfinite(cost[j]) and (int(j), i) not in pairs:
+                pairs.append((i, int(j)))
     return pairs
 
 
@@ -150,6 +151,13 @@ def _stereo_depth(
     valid = disp > mind
     depth = np.zeros(disp.shape, np.float32)
     depth[valid] = f * baseline / disp[valid]
+    # Block matching fattens foreground edges: drop depth near jumps and holes (off when EDGE_PX is 0).
+    kernel = np.ones((2 * EDGE_PX + 1, 2 * EDGE_PX + 1), np.uint8)
+    far = cv2.dilate(depth, kernel)
+    near = cv2.erode(np.where(valid, depth, np.float32(1e6)), kernel)
+    if EDGE_PX:
+        valid &= (far - near < 0.03 * depth) & (cv2.erode(valid.astype(np.uint8), kernel) > 0)
+        depth[~valid] = 0.0
     # Keep only depth inside the object's box.
     v, u = np.nonzero(valid)
     Z = depth[v, u].astype(np.float64)

@@ -32,7 +32,7 @@ from .groups import apply_edits, build_hierarchy, group_id, hierarchy_json, part
 from .images import load_scan
 from .meshes import View, grasp_mesh, render_asset, submesh, write_render_mesh
 from .sfm import run_sfm
-from .table_frame import camera_centres, find_table, metric_scale
+from .table_frame import camera_centres, find_table, largest_object_extent, metric_scale
 
 STAGE = "reconstruct"
 F64 = npt.NDArray[np.float64]
@@ -140,25 +140,38 @@ def _build(
 
     T_sfm = sfm.T_cam_sfm[reg]
     frame = find_table(sfm.xyz, T_sfm)
-    scale0, _ = 1.0, None
-    xyz0 = frame.to_world(sfm.xyz, scale0)
-    cen0 = camera_centres(_cams_world(T_sfm, frame, scale0))
-    _, _, inside0 = object_box(xyz0, cen0)
-    scale, source = metric_scale(settings.scale, frame, sfm.xyz[inside0], T_sfm)
-    if source == "default":
+    hint = settings.scale
+    scale, source = metric_scale(hint, frame, T_sfm)
+    if hint is None:
         warnings.append(
             "no scale hint in task.reconstruct.scale: assumed the camera was 0.4 m from the objects; "
             "set two points and their distance, or the objects' extent, for true metres"
         )
     T_cw = _cams_world(T_sfm, frame, scale)
     xyz = frame.to_world(sfm.xyz, scale)
-    centres = camera_centres(T_cw)
-    lo, hi, inside = object_box(xyz, centres)
+    lo, hi, inside = object_box(xyz, camera_centres(T_cw))
     step("table")
 
     names = [n for n, r in zip(sfm.names, reg, strict=True) if r]
     dense = fuse(scan.folder, names, sfm.K[reg], sfm.dist_k1[reg], T_cw, (lo, hi), cancel=cancel)
     mesh = dense.mesh
+    voxel = dense.voxel
+    if hint is not None and hint.kind == "object_extent":
+        labels, _, _ = mesh.cluster_connected_triangles()
+        tri = np.asarray(mesh.triangles)
+        comp = np.zeros(len(mesh.vertices), np.int64)
+        comp[tri.reshape(-1)] = np.repeat(np.asarray(labels, np.int64), 3)
+        extent = largest_object_extent(np.asarray(mesh.vertices), comp)
+        if extent <= 0:
+            raise R2R2RError(
+                "task.reconstruct.scale is 'object_extent' but no object was found; use 'two_points'"
+            )
+        factor = hint.distance_m / extent
+        scale, source = scale * factor, "object_extent"
+        T_cw[:, :3, 3] *= factor
+        xyz = xyz * factor
+        mesh.scale(factor, center=np.zeros(3))
+        voxel *= factor
     step("dense")
 
     pts = np.asarray(mesh.vertices)
@@ -256,7 +269,7 @@ def _build(
     feat_part = np.full(len(xyz), -1, np.int32)
     for j in np.flatnonzero(inside):
         _, idx, d2 = tree.search_knn_vector_3d(xyz[j], 1)
-        if len(idx) and d2[0] < (3 * dense.voxel) ** 2:
+        if len(idx) and d2[0] < (3 * voxel) ** 2:
             feat_part[j] = point_part[idx[0]]
     np.savez(
         out / "features.npz",

@@ -130,17 +130,17 @@ def find_table(xyz: F64, T_cam_sfm: F64) -> TableFrame:
 
 
 def metric_scale(
-    hint: ScaleHint | None, frame: TableFrame, object_xyz_sfm: F64, T_cam_sfm: F64
+    hint: ScaleHint | None, frame: TableFrame, T_cam_sfm: F64
 ) -> tuple[float, ScaleSource]:
-    """Metres per SfM unit from the user's hint, else from a typical scan distance.
+    """Metres per SfM unit from a ``two_points`` hint, else from a typical scan distance.
 
     ``two_points``: the hint's points are in SfM units (``table.json`` gives the map).
-    ``object_extent``: ``distance_m`` is the bounding-box diagonal of the objects
-    (axes of the world frame). Without a hint the cameras are taken to be
-    :data:`DEFAULT_CAMERA_DISTANCE_M` from the origin (median), and the caller warns.
+    Otherwise the cameras are taken to be :data:`DEFAULT_CAMERA_DISTANCE_M` from
+    the origin (median); an ``object_extent`` hint then corrects this once the
+    objects are reconstructed (:func:`largest_object_extent`).
 
     Raises:
-        R2R2RError: for a degenerate hint (two equal points, no object points).
+        R2R2RError: for a degenerate hint (missing or equal points).
     """
     if hint is not None and hint.kind == "two_points":
         if hint.point_a is None or hint.point_b is None:
@@ -153,14 +153,24 @@ def metric_scale(
                 "task.reconstruct.scale: point_a and point_b are the same point; pick two distinct points"
             )
         return hint.distance_m / d, "two_points"
-    if hint is not None:
-        if len(object_xyz_sfm) < 10:
-            raise R2R2RError(
-                "task.reconstruct.scale is 'object_extent' but no object was found; use 'two_points'"
-            )
-        local = frame.to_world(object_xyz_sfm, 1.0)
-        lo, hi = np.percentile(local, [1, 99], axis=0)
-        lo[2] = 0.0
-        return hint.distance_m / float(np.linalg.norm(hi - lo)), "object_extent"
     centres = frame.to_world(camera_centres(T_cam_sfm), 1.0)
     return DEFAULT_CAMERA_DISTANCE_M / float(np.median(np.linalg.norm(centres, axis=1))), "default"
+
+
+def largest_object_extent(xyz: F64, component: npt.NDArray[np.int64]) -> float:
+    """Bounding-box diagonal of the largest object in its own axes (yaw about z), world units.
+
+    Args:
+        xyz: ``(N, 3)`` object surface points, world frame (table at z = 0).
+        component: ``(N,)`` object index of each point.
+    """
+    import cv2
+
+    best = 0.0
+    for c in np.unique(component):
+        p = xyz[component == c]
+        if len(p) < 10:
+            continue
+        (_, _), (w, d), _ = cv2.minAreaRect(p[:, :2].astype(np.float32))
+        best = max(best, float(np.sqrt(w * w + d * d + float(p[:, 2].max()) ** 2)))
+    return best

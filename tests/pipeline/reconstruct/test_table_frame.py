@@ -25,7 +25,7 @@ def _look_at(centre, target):
 def _scene(tilt_deg=20.0):
     rng = np.random.default_rng(0)
     table = np.c_[rng.uniform(-1, 1, (800, 2)), np.zeros(800)]
-    obj = [*rng.uniform(-0.1, 0.1, (300, 3)), 0, 0, 0.15]
+    obj = rng.uniform(-0.1, 0.1, (300, 3)) + np.array([0.0, 0.0, 0.15])
     ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
     cams = np.stack([_look_at(np.array([np.cos(a), np.sin(a), 0.6]), np.zeros(3)) for a in ang])
     # An arbitrary SfM frame: rotate, scale and shift everything.
@@ -59,8 +59,8 @@ def test_scale_from_two_points_and_default():
     hint = ScaleHint(
         kind="two_points", point_a=(0.0, 0.0, 0.0), point_b=(0.0, 0.0, 2.0), distance_m=0.5
     )
-    assert metric_scale(hint, frame, pts, cams) == (0.25, "two_points")
-    scale, source = metric_scale(None, frame, pts, cams)
+    assert metric_scale(hint, frame, cams) == (0.25, "two_points")
+    scale, source = metric_scale(None, frame, cams)
     assert source == "default" and scale > 0
 
 
@@ -70,3 +70,16 @@ def test_no_table_is_a_clear_error():
     blob = rng.normal(size=(500, 3))
     with pytest.raises(R2R2RError, match="table"):
         find_table(blob, cams)
+
+
+def test_largest_object_extent_ignores_yaw():
+    from pipeline.reconstruct.table_frame import largest_object_extent
+
+    rng = np.random.default_rng(2)
+    box = rng.uniform([-0.1, -0.05, 0.0], [0.1, 0.05, 0.2], (2000, 3))
+    c, s = np.cos(0.6), np.sin(0.6)
+    yawed = box @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]).T
+    small = rng.uniform(-0.02, 0.02, (500, 3)) + np.array([0.5, 0.0, 0.02])
+    xyz = np.r_[yawed, small]
+    comp = np.r_[np.zeros(2000, np.int64), np.ones(500, np.int64)]
+    assert abs(largest_object_extent(xyz, comp) - np.sqrt(0.2**2 + 0.1**2 + 0.2**2)) < 0.01
