@@ -190,6 +190,9 @@ def _ray_render_shard(
     config: RendererConfig, jobs: Sequence[EpisodeJob], physics: PhysicsCheck | None
 ) -> ShardResult:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault(
+        "LP_NUM_THREADS", "1"
+    )  # a task holds one CPU; llvmpipe would take them all
     return render_shard(config, jobs, physics=physics)
 
 
