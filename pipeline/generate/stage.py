@@ -214,7 +214,7 @@ def run_generate(
         writer.close(publish=False)
         done = len(writer.done_episodes())
         return GenerateResult(
-            ws.root / "dataset.partial", done, len(result.written), len(result.skipped), missing,
+            writer.root, done, len(result.written), len(result.skipped), missing,
             time.perf_counter() - start, result.demos_per_minute, cancelled=True, engine=result,
             writer_seconds=writer.stats.seconds,
         )  # fmt: skip
