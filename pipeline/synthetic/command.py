@@ -68,7 +68,11 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise R2R2RError(f"unknown stage(s) {', '.join(unknown)}; choose from {','.join(stages)}")
 
-    root = default_root(args.task, args.size) if args.size == "full" else None
+    # Always under examples/tasks/: the stages write into the folder, and the small builds in
+    # .cache/ are the tests' pristine fixtures.
+    root = default_root(args.task, "full")
+    if args.size != "full":
+        root = root.with_name(f"{args.task}-{args.size}")
     t0 = time.perf_counter()
     with tqdm_progress(f"example {args.task}") as progress:
         ws = build_example(args.task, root, size=args.size, seed=args.seed, progress=progress)
