@@ -50,10 +50,12 @@ def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nd
     return s, R, mu_d - s * R @ mu_s
 
 
-def _assets(ws: Workspace) -> str:
+def _assets(ws: Workspace, which: str) -> str:
     try:
         run_reconstruct = importlib.import_module("pipeline.reconstruct").run_reconstruct
     except (ImportError, AttributeError):
+        run_reconstruct = None
+    if which == "fixture":
         run_reconstruct = None
     if run_reconstruct is not None:
         run_reconstruct(ws)
@@ -62,6 +64,20 @@ def _assets(ws: Workspace) -> str:
 
     build_gt_assets(ws)
     return "ground-truth fixture (reconstruct not landed)"
+
+
+def _gt_centres(gt: Path, scene: dict) -> dict[str, np.ndarray]:
+    """Bounding-box centre of every true part at scan time, world frame."""
+    import trimesh
+
+    out = {}
+    for p in scene["parts"]:
+        mesh = trimesh.load(gt / p["mesh"], force="mesh", process=False)
+        assert isinstance(mesh, trimesh.Trimesh)
+        v = np.asarray(mesh.vertices) @ as_matrix(np.asarray(p["T_world_part_scan"]))[:3, :3].T
+        v = v + as_matrix(np.asarray(p["T_world_part_scan"]))[:3, 3]
+        out[p["name"]] = (v.min(axis=0) + v.max(axis=0)) / 2
+    return out
 
 
 def _rot_err_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
@@ -102,6 +118,14 @@ def evaluate(ws: Workspace) -> dict:
     names_gt = [str(n) for n in demo["part_names"]]
     ids = [int(i) for i in tr["part_ids"]]
     by_id = {int(p["id"]): p for p in parts}
+    # Reconstructed parts are matched to true parts by their scan-time centres.
+    centres_gt = _gt_centres(gt, scene)
+    gt_of: dict[str, str] = {}
+    for pid in ids:
+        c = to_gt(as_matrix(np.asarray(by_id[pid]["T_world_part"])))[:3, 3]
+        gt_of[by_id[pid]["name"]] = min(
+            centres_gt, key=lambda n: float(np.linalg.norm(centres_gt[n] - c))
+        )
     T_track = to_gt(as_matrix(tr["T_world_part"]))  # (F, P, 4, 4)
     T_true = as_matrix(demo["T_world_part"])
     F = min(len(T_track), len(T_true))
@@ -109,7 +133,7 @@ def evaluate(ws: Workspace) -> dict:
     rot_all, trans_all = [], []
     for k, pid in enumerate(ids):
         name = by_id[pid]["name"]
-        g = names_gt.index(name)
+        g = names_gt.index(gt_of[name])
         T_rec_scan = to_gt(as_matrix(np.asarray(by_id[pid]["T_world_part"])))
         T_gt_scan = as_matrix(np.asarray(scene["parts"][g]["T_world_part_scan"]))
         offset = np.linalg.inv(T_gt_scan) @ T_rec_scan  # rec part frame in the gt part frame
@@ -136,7 +160,7 @@ def evaluate(ws: Workspace) -> dict:
     for hand, part in scene["grasped"].items():
         e = hands.get(hand)
         out["grasp"][hand] = {
-            "part_ok": e is not None and e["part"] == part,
+            "part_ok": e is not None and gt_of.get(e["part"]) == part,
             "grasp_err": None if e is None else abs(e["grasp_frame"] - scene["grasp_frame"][hand]),
             "release_err": None
             if e is None
@@ -145,7 +169,7 @@ def evaluate(ws: Workspace) -> dict:
         }
     out["joints"] = {}
     for j in scene["joints"]:
-        est = next((e for e in events["joints"] if e["child"] == j["child"]), None)
+        est = next((e for e in events["joints"] if gt_of.get(e["child"]) == j["child"]), None)
         if est is None:
             out["joints"][j["child"]] = {"type_ok": False, "axis_err_deg": None}
             continue
@@ -177,7 +201,7 @@ def main() -> int:
     source = ""
     for name in args.tasks.split(","):
         ws = build_example(name, root / name, size=args.size)
-        source = _assets(ws)
+        source = _assets(ws, args.assets)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

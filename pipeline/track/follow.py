@@ -39,6 +39,8 @@ ROI_PX = 240
 FLOW_KEEP_PX = 1.5
 JUMP_DEG = 8.0
 JUMP_FRAC = 0.15
+JUMP_MIN_INLIERS = 20
+SKIP_SKIN = True
 SKIN_LO = np.array([0, 140, 90], np.uint8)  # YCrCb
 SKIN_HI = np.array([255, 175, 125], np.uint8)
 SIFT_CONTRAST = 0.02
@@ -236,7 +238,7 @@ class Tracker:
             far = (
                 ang > JUMP_DEG or np.linalg.norm(jump[:3, 3]) > JUMP_FRAC * self.scene.parts[i].size
             )
-            if far and fit.inliers < 2 * prev.inliers:
+            if far and fit.inliers < max(JUMP_MIN_INLIERS, 0.5 * prev.inliers):
                 return  # a re-match far from a well-tracked pose is more likely a false one
         if len(t.points):
             err = reprojection_errors(fit.T_cam_part, t.points, t.xy, self.K)
@@ -269,7 +271,7 @@ class Tracker:
         roi = mask[y0:y1, x0:x1]
         for x, y in np.round(t.xy).astype(int):
             cv2.circle(roi, (int(x - x0), int(y - y0)), 4, 0, -1)
-        if self._bgr is not None:
+        if self._bgr is not None and SKIP_SKIN:
             # Corners on skin would anchor the hand to the part: leave them out.
             ycc = cv2.cvtColor(self._bgr[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb)
             skin = cv2.inRange(ycc, SKIN_LO, SKIN_HI)

@@ -135,12 +135,14 @@ def test_rerun_honours_fixes_and_bad_ranges_from_the_cache(toy: Workspace, tmp_p
         run_track(ws)
 
 
-def _still_video(src: Path, dst: Path, frames: int = 30) -> None:
+def _still_video(src: Path, dst: Path, frames: int) -> None:
+    """``src``'s first frame repeated ``frames`` times: a demo in which nothing moves."""
     with av.open(str(src)) as c:
-        first = next(c.decode(video=0)).to_ndarray(format="rgb24")
+        first = np.asarray(next(c.decode(video=0)).to_ndarray(format="rgb24"), dtype=np.uint8)
+    h, w = first.shape[:2]
     with av.open(str(dst), "w") as c:
         s = c.add_stream("libx264", rate=30)
-        s.width, s.height, s.pix_fmt = first.shape[1], first.shape[0], "yuv420p"
+        s.width, s.height, s.pix_fmt = w, h, "yuv420p"
         for _ in range(frames):
             for p in s.encode(av.VideoFrame.from_ndarray(first, format="rgb24")):
                 c.mux(p)
@@ -153,12 +155,21 @@ def test_bad_inputs_are_clear_errors(toy: Workspace, tmp_path: Path) -> None:
     demo = ws.demo_path()
     good = demo.read_bytes()
     # No motion at all.
-    _still_video(toy.demo_path(), demo)
+    _still_video(toy.demo_path(), demo, 30)
     with pytest.raises(R2R2RError, match="no part moves"):
         run_track(ws, use_cache=False)
-    # A video of another scene: the parts are never found.
-    other = build_example("lift_box_bimanual", size="small")
-    shutil.copy(other.demo_path(), demo)
+    # A video of another scene (a textured wall, no scanned part in it): nothing is found.
+    rng = np.random.default_rng(0)
+    noise = rng.integers(0, 255, (60, 80, 3), dtype=np.uint8).repeat(8, axis=0).repeat(8, axis=1)
+    with av.open(str(demo), "w") as c:
+        s = c.add_stream("libx264", rate=30)
+        s.width, s.height, s.pix_fmt = 640, 480, "yuv420p"
+        for k in range(12):
+            frame = np.roll(noise, 4 * k, axis=1)
+            for p in s.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
     with pytest.raises(R2R2RError, match="found"):
         run_track(ws, use_cache=False)
     # Empty and missing videos.
