@@ -129,7 +129,14 @@ def evaluate(ws: Workspace) -> dict:
     T_track = to_gt(as_matrix(tr["T_world_part"]))  # (F, P, 4, 4)
     T_true = as_matrix(demo["T_world_part"])
     F = min(len(T_track), len(T_true))
-    out: dict = {"parts": {}, "fps": report["fps"], "camera_source": report["camera_source"]}
+    cpu = report.get("cpu_seconds", 0.0)
+    out: dict = {
+        "parts": {},
+        "fps": report["fps"],
+        "fps_cpu": report["frames"] / cpu if cpu else 0.0,
+        "camera_source": report["camera_source"],
+        "K_source": report.get("K_source"),
+    }
     rot_all, trans_all = [], []
     for k, pid in enumerate(ids):
         name = by_id[pid]["name"]
@@ -189,6 +196,12 @@ def main() -> int:
     ap.add_argument("--size", default="small", choices=("small", "full"))
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument(
+        "--assets",
+        default="reconstruct",
+        choices=("reconstruct", "fixture"),
+        help="assets from pipeline.reconstruct (default, when installed) or the ground-truth fixture",
+    )
+    ap.add_argument(
         "--root", default=None, help="where the example tasks are built (default: a temp folder)"
     )
     args = ap.parse_args()
@@ -221,7 +234,8 @@ def main() -> int:
         )
         print(
             f"{name:18s} rot med {res['rot_median']:.2f} p95 {res['rot_p95']:.2f} deg | trans med {res['trans_median_pct']:.2f}% | "
-            f"no pose {res['no_pose_pct']:.1f}% | {res['fps']:.1f} fps | cam {res['camera_source']} | {g} {j}",
+            f"no pose {res['no_pose_pct']:.1f}% | {res['fps']:.1f} fps ({res['fps_cpu']:.1f}/cpu-s) | "
+            f"cam {res['camera_source']} K {res['K_source']} | {g} {j}",
             flush=True,
         )
         for part, v in res["parts"].items():
@@ -237,6 +251,7 @@ def main() -> int:
     jerr = [v["axis_err_deg"] for r in results.values() for v in r["joints"].values()]
     jtype = all(v["type_ok"] for r in results.values() for v in r["joints"].values())
     fps = min(r["fps"] for r in results.values())
+    fps_cpu = min(r["fps_cpu"] for r in results.values())
     print(f"\ntrack benchmark ({args.size}; assets from {source}; worst task per figure):")
     print(f"  rotation error median  {rm:6.2f} deg   (target <= 1)")
     print(f"  rotation error p95     {rp:6.2f} deg   (target <= 3)")
@@ -248,7 +263,10 @@ def main() -> int:
         f"  joint axis error       {max(jerr) if jerr else float('nan'):6.2f} deg   (target <= 3), types right: {jtype}"
     )
     print(
-        f"  speed                  {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; contended machine)"
+        f"  speed (wall)           {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; machine shared with other jobs)"
+    )
+    print(
+        f"  speed (CPU time)       {fps_cpu:6.1f} fps    (frames per CPU-second of the raw pass, all threads: a 1-core bound)"
     )
     return 0
 

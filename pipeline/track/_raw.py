@@ -26,7 +26,7 @@ from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-4"
+RAW_VERSION = "track-raw-5"
 CALIBRATION_FRAMES = 8
 
 
@@ -60,7 +60,8 @@ class RawTrack:
         hand_frames: ``(D,)`` frame of each hand detection, ``hand_right (D,)`` its side,
             ``hand_score (D,)``, ``hand_xy (D, 21, 2)``, ``hand_metric (D, 21, 3)``.
         hands_every: Hand detection ran on every n-th frame.
-        seconds: Wall time of the pass; ``hand_seconds`` of it spent in MediaPipe.
+        seconds: Wall time of the pass; ``hand_seconds`` of it spent in MediaPipe;
+            ``cpu_seconds`` the process CPU time it used (all threads).
     """
 
     K: F64
@@ -80,6 +81,7 @@ class RawTrack:
     hands_every: int
     seconds: float
     hand_seconds: float
+    cpu_seconds: float
 
     @property
     def frames(self) -> int:
@@ -123,6 +125,7 @@ class RawTrack:
         fields["calibration_warning"] = str(fields["calibration_warning"])
         fields["seconds"] = float(fields["seconds"])
         fields["hand_seconds"] = float(fields["hand_seconds"])
+        fields["cpu_seconds"] = float(fields["cpu_seconds"])
         return RawTrack(**fields)
 
 
@@ -156,6 +159,7 @@ def raw_pass(
         R2R2RError: on a bad video or when cancelled.
     """
     t0 = time.perf_counter()
+    c0 = time.process_time()
     report(progress, "track", 0, max(info.frames, 1), "fitting the demo camera")
     samples = _sample_frames(info, CALIBRATION_FRAMES)
     cal = calibrate(samples, scene, K, fit_focal=fit_focal)
@@ -217,4 +221,5 @@ def raw_pass(
         hands_every=hands_every,
         seconds=time.perf_counter() - t0,
         hand_seconds=hand_s,
+        cpu_seconds=time.process_time() - c0,
     )

@@ -407,6 +407,7 @@ def run_track(
         "seconds": time.perf_counter() - t_start,
         "raw_pass_seconds": raw.seconds,
         "hand_seconds": raw.hand_seconds,
+        "cpu_seconds": raw.cpu_seconds,
         "fps": fps,
         "cached_raw_pass": cached,
         "frames_without_pose": {p.name: int((~valid[:, p.index]).sum()) for p in scene.parts},
