@@ -199,9 +199,12 @@ def _rollout(
     tracker.set_gripper(open_widths)
     q_home = tracker.robot_qpos()
     if not tracker.solve(hover, active):
-        return Rejection(
-            "unreachable: no IK solution for the lift-over pose above the part", APPROACH
-        )
+        # No lift-over pose (a short arm reaching far): swing straight to the pre-grasp pose.
+        hover = pre
+        tracker.reset()
+        tracker.set_gripper(open_widths)
+        if not tracker.solve(hover, active):
+            return Rejection("unreachable: no IK solution for the pre-grasp pose", APPROACH)
     q_hover = tracker.robot_qpos()
     tracker.set_robot_qpos(q_home)
     arm_cols = robot.joint_index([j for arm in robot.arms for j in arm.joints])

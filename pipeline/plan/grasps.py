@@ -83,14 +83,22 @@ class GripperGeometry:
         """Which ``(N, 3)`` TCP-frame points lie deeper than ``margin`` inside any geom (``jaws=False``: the fixed ones)."""
         inside = np.zeros(len(p), bool)
         lo, hi = self._boxes  # type: ignore[attr-defined]
+        # One pass against the box around every geom first: most points are far from the hand.
+        candidates = np.flatnonzero(
+            np.all((p > lo.min(axis=0) + margin) & (p < hi.max(axis=0) - margin), axis=1)
+        )
+        if len(candidates) == 0:
+            return inside
+        sub = p[candidates]
         moving = self.jaws or (False,) * len(self.planes)
         for planes, a, b, jaw in zip(self.planes, lo, hi, moving, strict=True):
             if jaw and not jaws:
                 continue
-            near = np.flatnonzero(np.all((p > a + margin) & (p < b - margin), axis=1))
+            near = np.flatnonzero(np.all((sub > a + margin) & (sub < b - margin), axis=1))
             if len(near):
-                q = p[near]
-                inside[near[np.all(q @ planes[:, :3].T + planes[:, 3] < -margin, axis=1)]] = True
+                q = sub[near]
+                hit = near[np.all(q @ planes[:, :3].T + planes[:, 3] < -margin, axis=1)]
+                inside[candidates[hit]] = True
         return inside
 
 
@@ -369,7 +377,7 @@ def sample_grasps(
     preferred_approach: npt.ArrayLike | None = None,
     around: Sequence[Surroundings] = (),
     samples: int = 1000,
-    max_checks: int = 4000,
+    max_checks: int = 2500,
 ) -> list[Grasp]:
     """The ``k`` best collision-free antipodal grasps of one part, best first.
 

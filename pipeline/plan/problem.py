@@ -55,7 +55,6 @@ MAX_PART_SPEED = (
 )
 MAX_PART_TURN = np.radians(60.0)  # rad/s
 GRASP_TRIES = 3
-OUTWARD_TILT = 0.0  # preferred approach: straight down, tilted this much away from the arm base
 POINT_SPACING_M = 0.008
 MAX_POINTS = 4000
 AROUND_FRAMES = 6  # demo frames of the transport at which a grasp must be collision-free
@@ -357,7 +356,7 @@ class PlanProblem:
                 tips = transform_points(invert(d.T_world_part[g, p]), world)
         toward = _unit(T_start[4:6] - self.arm_bases[arm][:2])
         pref_world = np.array([0.0, 0.0, -1.0]) + (
-            OUTWARD_TILT * np.append(toward, 0.0) if toward is not None else 0.0
+            self.robot.approach_tilt * np.append(toward, 0.0) if toward is not None else 0.0
         )
         pref = Rotation.from_quat(T_start[:4], scalar_first=True).inv().apply(pref_world)
         rng = np.random.default_rng([self.settings.seed, 7919, arm])

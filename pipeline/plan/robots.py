@@ -116,6 +116,9 @@ class RobotSpec:
             table under the middle of the demo's motion whose -x axis points to where the
             person stood. ``task.plan.robot.T_world_base`` overrides it.
         max_joint_velocity: Joint speed limit (rad/s or m/s) used by the IK.
+        approach_tilt: Grasps are preferred that approach straight down, tilted this much
+            (tan of the angle) away from the arm's base: 0 for arms that reach well from
+            above, more for small 5-DoF arms whose wrist cannot point down far out.
         tcp_mounts: Per arm, the body that carries its TCP site and ``T_body_tcp``
             (read from the compiled model, so any orientation syntax of the MJCF works).
     """
@@ -128,6 +131,7 @@ class RobotSpec:
     home: tuple[float, ...]
     T_center_base: Pose7 = IDENTITY
     max_joint_velocity: float = 2.0
+    approach_tilt: float = 0.0
     tcp_mounts: tuple[tuple[str, Pose7], ...] = ()
 
     @property
@@ -149,6 +153,7 @@ class _Builtin:
     home: tuple[float, ...] | None
     T_center_base: Pose7
     max_joint_velocity: float
+    approach_tilt: float = 0.0
 
 
 def _rot_pose(axis: Sequence[float], deg: float, xyz: Sequence[float] = (0.0, 0.0, 0.0)) -> Pose7:
@@ -283,7 +288,16 @@ def get_robot(name: str) -> RobotSpec:
 def _builtin(key: str) -> RobotSpec:
     b = BUILTIN[key]
     mjcf = _menagerie_path(b.menagerie) / b.file
-    return _describe(key, mjcf, b.arms, b.home_key, b.home, b.T_center_base, b.max_joint_velocity)
+    return _describe(
+        key,
+        mjcf,
+        b.arms,
+        b.home_key,
+        b.home,
+        b.T_center_base,
+        b.max_joint_velocity,
+        b.approach_tilt,
+    )
 
 
 def robot_from_settings(settings: RobotSettings, root: Path | None = None) -> RobotSpec:
@@ -335,6 +349,7 @@ def robot_from_settings(settings: RobotSettings, root: Path | None = None) -> Ro
         home,
         base,  # type: ignore[arg-type]
         settings.max_joint_velocity,
+        settings.approach_tilt,
     )
 
 
@@ -346,6 +361,7 @@ def _describe(
     home: tuple[float, ...] | None,
     T_center_base: Pose7,
     max_joint_velocity: float,
+    approach_tilt: float = 0.0,
 ) -> RobotSpec:
     """Read joint names, limits and the home pose from the model and check the arm fields."""
     try:
@@ -424,6 +440,7 @@ def _describe(
         home=tuple(float(v) for v in q),
         T_center_base=T_center_base,
         max_joint_velocity=max_joint_velocity,
+        approach_tilt=approach_tilt,
         tcp_mounts=tuple(mounts),  # type: ignore[arg-type]
     )
 

@@ -62,7 +62,7 @@ class RobotSettings(StrictModel):
 
     ``name`` is a built-in (``panda``, ``aloha``, ``so101``) unless ``mjcf`` is
     given: then any MJCF robot is used, described by ``arms`` (and optionally
-    ``home``/``home_key``, ``T_center_base``, ``max_joint_velocity``).
+    ``home``/``home_key``, ``T_center_base``, ``max_joint_velocity``, ``approach_tilt``).
     ``T_world_base`` pins the base; otherwise it is placed at ``T_center_base``
     from the workspace centre, on the side the person stood.
     """
@@ -75,6 +75,7 @@ class RobotSettings(StrictModel):
     home_key: str | None = None
     T_center_base: Pose = Pose(xyz=(-0.5, 0.0, 0.0))
     max_joint_velocity: Positive = 2.0
+    approach_tilt: NonNegative = 0.0
 
 
 class PlanSettings(StrictModel):

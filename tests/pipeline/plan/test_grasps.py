@@ -1,0 +1,114 @@
+"""Antipodal grasp sampling on meshes, with the robot's real gripper geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from pipeline.geometry import pose
+from pipeline.plan import antipodal_pairs, get_robot, gripper_geometry, sample_grasps, tcp_pose
+from pipeline.plan.grasps import Surroundings, gripper_hits
+
+
+def _points(sampled: object) -> np.ndarray:
+    return np.asarray(sampled, dtype=np.float64)
+
+
+@pytest.fixture(scope="module")
+def panda_gripper():
+    robot = get_robot("panda")
+    return gripper_geometry(robot, robot.arms[0])
+
+
+def test_antipodal_pairs_on_a_box_span_its_sides() -> None:
+    box = trimesh.creation.box((0.03, 0.05, 0.2))
+    contacts, normals = antipodal_pairs(box, np.random.default_rng(0), samples=400, max_width=0.06)
+    assert len(contacts) > 50
+    width = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)
+    # Only the 3 cm and 5 cm sides fit in 6 cm; both normals lie in the friction cone.
+    assert np.all((np.abs(width - 0.03) < 1e-6) | (np.abs(width - 0.05) < 1e-6))
+    u = (contacts[:, 1] - contacts[:, 0]) / width[:, None]
+    cone = np.cos(np.arctan(0.5))
+    assert np.all(np.sum(-normals[:, 0] * u, axis=1) >= cone - 1e-9)
+    assert np.all(np.sum(normals[:, 1] * u, axis=1) >= cone - 1e-9)
+
+
+def test_too_wide_parts_have_no_pairs() -> None:
+    ball = trimesh.creation.icosphere(radius=0.06)
+    contacts, _ = antipodal_pairs(ball, np.random.default_rng(0), samples=300, max_width=0.076)
+    assert len(contacts) == 0
+
+
+def test_grasps_are_collision_free_and_ranked_by_the_fingertips(panda_gripper) -> None:
+    box = trimesh.creation.box((0.03, 0.05, 0.10))
+    tips = np.array([[-0.015, 0.0, 0.03], [0.015, 0.0, 0.03]])  # pinching the 3 cm sides, high up
+    T_world = pose(xyz=(0.0, 0.0, 0.05))
+    grasps = sample_grasps(
+        "box",
+        box,
+        panda_gripper,
+        np.random.default_rng(0),
+        k=8,
+        tips=tips,
+        preferred_approach=[0, 0, -1],
+        around=[Surroundings(T_world)],
+    )
+    assert len(grasps) == 8
+    assert [g.score for g in grasps] == sorted(g.score for g in grasps)
+    best = grasps[0]
+    R = Rotation.from_quat(best.T_part_grasp[:4], scalar_first=True).as_matrix()
+    assert abs(abs(R[0, 1]) - 1.0) < 0.05  # closing axis (y) along the box's x: the 3 cm pinch
+    assert best.width == pytest.approx(0.03, abs=1e-6)
+    assert np.linalg.norm(np.asarray(best.T_part_grasp[4:]) - tips.mean(axis=0)) < 0.02
+    pts = _points(box.sample(2000, seed=1))
+    for g in grasps:
+        assert g.width <= panda_gripper.width_open
+        assert (
+            gripper_hits(
+                panda_gripper, tcp_pose(g.T_part_grasp, g.width, 0.0), pts, [Surroundings(T_world)]
+            )
+            is None
+        )
+
+
+def test_the_table_and_other_objects_reject_grasps(panda_gripper) -> None:
+    flat = trimesh.creation.box((0.03, 0.2, 0.02))
+    on_table = pose(xyz=(0.0, 0.0, 0.01))
+    side = pose(
+        Rotation.from_euler("x", 90, degrees=True).as_quat(scalar_first=True), (0.0, 0.1, 0.0)
+    )
+    pts = _points(flat.sample(1000, seed=0))
+    # A horizontal approach at 1 cm height puts the hand into the table.
+    assert gripper_hits(panda_gripper, side, pts, [Surroundings(on_table)]) == "table"
+    down_across_x = np.array(
+        [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
+    )  # columns x, y, z
+    top = pose(Rotation.from_matrix(down_across_x).as_quat(scalar_first=True), (0.0, 0.0, 0.005))
+    assert gripper_hits(panda_gripper, top, pts, [Surroundings(on_table)]) is None
+    wall = _points(trimesh.creation.box((0.01, 0.2, 0.05)).sample(4000, seed=0)) + np.array(
+        [0.045, 0.0, 0.025]
+    )
+    assert gripper_hits(panda_gripper, top, pts, [Surroundings(on_table, wall)]) == "object"
+    # While the part is held (jaws closed on it) only the fixed geoms count.
+    assert (
+        gripper_hits(panda_gripper, top, pts, [Surroundings(on_table, wall, open_jaws=False)])
+        is None
+    )
+
+
+def test_flipped_grasp_swaps_the_jaws() -> None:
+    from pipeline.plan import Grasp
+
+    g = Grasp("p", tuple(pose(xyz=(0.01, 0.02, 0.03))), 0.02)
+    f = g.flipped()
+    R = Rotation.from_quat(f.T_part_grasp[:4], scalar_first=True).as_matrix()
+    np.testing.assert_allclose(R[:, 1], [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(f.T_part_grasp[4:], g.T_part_grasp[4:])
+
+
+def test_one_sided_jaw_moves_the_tcp() -> None:
+    T = tcp_pose(pose(xyz=(0.0, 0.0, 0.0)), 0.04, 0.5)
+    np.testing.assert_allclose(T[4:], [0.0, -0.02, 0.0], atol=1e-12)
