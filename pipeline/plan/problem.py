@@ -85,6 +85,7 @@ class Outcome:
     plan: EpisodePlan | None
     reason: str | None
     grasps: tuple[tuple[int, str, tuple[float, ...], float], ...] = ()
+    attempts: int = 0
 
     @property
     def valid(self) -> bool:
@@ -644,9 +645,8 @@ class PlanProblem:
                 used = tuple(
                     (g.arm, g.part, tuple(float(v) for v in g.T_part_tcp), g.width) for g in goals
                 )
-                return Outcome(episode, seed, scene, result, None, used)
+                return Outcome(episode, seed, scene, result, None, used, attempt + 1)
             assert isinstance(result, Rejection)
             first = first or result.reason
-        return Outcome(
-            episode, seed, scene, None, f"{first} ({tries} grasp{'s' if tries > 1 else ''} tried)"
-        )
+        reason = f"{first} ({tries} grasp{'s' if tries > 1 else ''} tried)"
+        return Outcome(episode, seed, scene, None, reason, attempts=tries)
