@@ -125,6 +125,9 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
     extract.sift.max_num_features = nfeat
     # Low-contrast detections still match well; they double the features on smooth surfaces.
     extract.sift.peak_threshold = 0.002
+    # Upsampling (octave -1) quadruples extraction time; large images have the detail already.
+    if max(scan.width, scan.height) > 800:
+        extract.sift.first_octave = 0
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"
     if scan.focal_px is not None:

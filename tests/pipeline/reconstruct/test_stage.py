@@ -41,3 +41,91 @@ def test_unrelated_photos_fail_at_sfm(tmp_path):
         )
     with pytest.raises(R2R2RError, match=r"registered|overlap"):
         run_reconstruct(ws)
+
+
+@pytest.fixture(scope="module")
+def reconstructed_mug(tmp_path_factory: pytest.TempPathFactory):
+    """The small ``mug_coffee_maker`` example after the real reconstruct stage (once per module)."""
+    import shutil
+
+    from pipeline.synthetic import build_example
+
+    example = build_example("mug_coffee_maker", size="small")
+    root = tmp_path_factory.mktemp("reconstruct") / "mug_coffee_maker"
+    shutil.copytree(
+        example.root, root, ignore=shutil.ignore_patterns("assets", "track", "plans", "dataset")
+    )
+    ws = Workspace.open(root)
+    run_reconstruct(ws)
+    return root
+
+
+@pytest.mark.slow
+def test_mug_example_assets_are_accurate_and_loadable(reconstructed_mug):
+    import json
+
+    import mujoco
+    import trimesh
+
+    from pipeline.geometry.poses import as_matrix
+    from pipeline.reconstruct.evaluate import (
+        camera_rotation_errors_deg,
+        chamfer_to_mesh,
+        load_gt_meshes,
+    )
+
+    ws = Workspace.open(reconstructed_mug)
+    assert stage_status(ws, "reconstruct") == "fresh"
+    assets = ws.assets_dir
+    report = json.loads((assets / "report.json").read_text())
+    assert report["registered"] >= 0.95 * report["images"]
+    assert set(report["seconds"]) >= {"sfm", "dense", "meshes"}
+
+    cams = json.loads((assets / "cameras.json").read_text())
+    gt = json.loads((ws.ground_truth_dir / "scan_cameras.json").read_text())
+    gtT = {im["file"]: as_matrix(np.asarray(im["T_world_cam"])) for im in gt["images"]}
+    reg = [im for im in cams["images"] if im["registered"]]
+    errs, S = camera_rotation_errors_deg(
+        np.stack([as_matrix(np.asarray(im["T_world_cam"])) for im in reg]),
+        np.stack([gtT[im["file"]] for im in reg]),
+    )
+    assert np.median(errs) < 1.5
+    # The scale hint (largest object's extent) makes the frame metric: the similarity is ~1.
+    assert abs(np.cbrt(np.linalg.det(S[:3, :3])) - 1.0) < 0.15
+
+    parts = json.loads((assets / "parts.json").read_text())["parts"]
+    real = [p for p in parts if p["role"] == "part"]
+    assert [p["id"] for p in real] == list(range(len(real)))
+    meshes = load_gt_meshes(ws.ground_truth_dir)
+    allv = np.concatenate([np.asarray(m.vertices) for m in meshes.values()])
+    diag = float(np.linalg.norm(allv.max(0) - allv.min(0)))
+    spec = mujoco.MjSpec()
+    samples = []
+    for p in real:
+        folder = assets / "parts" / str(p["id"])
+        m = trimesh.load(folder / "render.obj", force="mesh", process=False)
+        assert isinstance(m, trimesh.Trimesh) and len(m.faces) <= 20_000
+        samples.append(m.sample(2000) + np.asarray(p["T_world_part"][4:]))
+        g = trimesh.load(folder / "grasp.obj", force="mesh")
+        assert isinstance(g, trimesh.Trimesh) and len(g.faces) <= 3_000 * 1.05
+        spec.add_texture(
+            name=f"t{p['id']}",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            file=str(folder / "texture.png"),
+        )
+        spec.add_material(name=f"m{p['id']}").textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = (
+            f"t{p['id']}"
+        )
+        spec.add_mesh(name=f"mesh{p['id']}", file=str(folder / "render.obj"))
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"mesh{p['id']}", material=f"m{p['id']}"
+        )
+    model = spec.compile()
+    assert model.nmesh == len(real) and model.ntex == len(real)
+    pts = np.concatenate(samples) @ S[:3, :3].T + S[:3, 3]
+    assert np.mean(chamfer_to_mesh(pts, list(meshes.values()))) < 0.03 * diag
+
+    feats = np.load(assets / "features.npz")
+    assert feats["descriptors"].shape == (len(feats["xyz"]), 128)
+    assert set(np.unique(feats["part"])) <= {-1, *range(len(real))}
+    assert np.sum(feats["part"] >= 0) > 50
