@@ -54,7 +54,9 @@ def _violations(robot_name: str, T_world_base: np.ndarray, qpos: np.ndarray) -> 
     lo, hi = np.array(robot.joint_limits).T
     limits = int(np.sum(np.any((qpos < lo - 1e-6) | (qpos > hi + 1e-6), axis=1)))
     spec = robot_mjspec(robot, T_world_base=T_world_base, visual=False)
-    spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3, 3, 0.05], pos=[0, 0, -0.05])
+    spec.worldbody.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3, 3, 0.05], pos=[0, 0, -0.05]
+    )
     model = spec.compile()
     data = mujoco.MjData(model)
     table = model.geom("table").id
@@ -63,14 +65,20 @@ def _violations(robot_name: str, T_world_base: np.ndarray, qpos: np.ndarray) -> 
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_collision(model, data)
-        contacts += any(table in (c.geom1, c.geom2) and c.dist < -1e-3 for c in data.contact[: data.ncon])
+        contacts += any(
+            table in (c.geom1, c.geom2) and c.dist < -1e-3 for c in data.contact[: data.ncon]
+        )
     return limits, contacts
 
 
 def run_task(name: str, robot_name: str, episodes: int, size: str, workdir: Path) -> dict:
     src = build_example(name, size=size)  # type: ignore[arg-type]
     ws = Workspace(workdir / f"{name}-{robot_name}")
-    shutil.copytree(src.root, ws.root, ignore=shutil.ignore_patterns("inputs", "assets", "track", "plans", "dataset"))
+    shutil.copytree(
+        src.root,
+        ws.root,
+        ignore=shutil.ignore_patterns("inputs", "assets", "track", "plans", "dataset"),
+    )
     write_plan_inputs(ws)
     task = ws.load()
     valid, reasons = 0, Counter()
@@ -144,12 +152,27 @@ def main() -> int:
     tasks = [t for t in args.tasks.split(",") if t]
     work = Path(tempfile.mkdtemp(prefix="r2r2r-plan-bench-"))
     try:
-        default = [run_task(t, "aloha" if "bimanual" in t else "panda", args.episodes, args.size, work) for t in tasks]
-        so101 = [run_task(t, "so101", args.episodes, args.size, work) for t in tasks if "bimanual" not in t] if args.so101 else []
+        default = [
+            run_task(t, "aloha" if "bimanual" in t else "panda", args.episodes, args.size, work)
+            for t in tasks
+        ]
+        so101 = (
+            [
+                run_task(t, "so101", args.episodes, args.size, work)
+                for t in tasks
+                if "bimanual" not in t
+            ]
+            if args.so101
+            else []
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print(f"r2r2r plan benchmark ({args.size} examples, {args.episodes} episodes per task; inputs from ground truth)")
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings are contended when > 1)")
+    print(
+        f"r2r2r plan benchmark ({args.size} examples, {args.episodes} episodes per task; inputs from ground truth)"
+    )
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings are contended when > 1)"
+    )
     print("default robot (Panda, ALOHA for the bimanual task):")
     for r in default:
         print(_line(r))
@@ -161,9 +184,15 @@ def main() -> int:
     print(f"valid episodes:                 {100 * valid / total:5.1f}%   (target >= 90%)")
     print(f"transport TCP error median:     {_median(mm):5.2f} mm   (target <= 2 mm)")
     print(f"transport TCP error median:     {_median(deg):5.2f} deg  (target <= 1 deg)")
-    print(f"valid episodes with a joint outside its limits: {sum(r['limit_bad'] for r in default)}   (target 0)")
-    print(f"valid episodes with a robot-table contact:      {sum(r['table_bad'] for r in default)}   (target 0)")
-    print(f"planning one 150-step episode (median):         {_median(t150):5.3f} s   (target <= 0.5 s, one core)")
+    print(
+        f"valid episodes with a joint outside its limits: {sum(r['limit_bad'] for r in default)}   (target 0)"
+    )
+    print(
+        f"valid episodes with a robot-table contact:      {sum(r['table_bad'] for r in default)}   (target 0)"
+    )
+    print(
+        f"planning one 150-step episode (median):         {_median(t150):5.3f} s   (target <= 0.5 s, one core)"
+    )
     if so101:
         print("SO-101 (5-DoF, ~0.3 m reach; target: plans where its reach allows):")
         for r in so101:
@@ -171,7 +200,9 @@ def main() -> int:
         s_total = sum(r["episodes"] for r in so101)
         s_valid = sum(r["valid"] for r in so101)
         print(f"SO-101 valid episodes:          {100 * s_valid / s_total:5.1f}%")
-        print(f"SO-101 valid episodes with a limit or table violation: {sum(r['limit_bad'] + r['table_bad'] for r in so101)}   (target 0)")
+        print(
+            f"SO-101 valid episodes with a limit or table violation: {sum(r['limit_bad'] + r['table_bad'] for r in so101)}   (target 0)"
+        )
     return 0
 
 

@@ -37,7 +37,7 @@ def _quat(r: Rotation) -> FloatArray:
     return normalize_quat(r.as_quat(scalar_first=True))
 
 
-def progress(tau: npt.ArrayLike) -> FloatArray:
+def path_progress(tau: npt.ArrayLike) -> FloatArray:
     """Normalised path length along ``tau`` (``(T,)``, 0 at the start, 1 at the end).
 
     Translation and rotation both count (``ROTATION_LENGTH_M`` per radian); a
@@ -83,7 +83,7 @@ def interpolate_trajectory(
     end = pose(np.asarray(T_end, np.float64)[:4], np.asarray(T_end, np.float64)[4:])
     if len(tau) == 1:
         return start[None].copy()
-    alpha = progress(tau)
+    alpha = path_progress(tau)
     p = tau[:, 4:]
     s, e = p[0], p[-1]
     out = p + (1.0 - alpha)[:, None] * (start[4:] - s) + alpha[:, None] * (end[4:] - e)

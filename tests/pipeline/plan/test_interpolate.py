@@ -12,7 +12,7 @@ from pipeline.plan import (
     interpolate_trajectory,
     joint_trajectory,
     joint_values,
-    progress,
+    path_progress,
     replay_trajectory,
     resample_trajectory,
 )
@@ -98,7 +98,7 @@ def test_no_motion_at_all_gives_a_straight_blend() -> None:
     out = interpolate_trajectory(tau, pose(xyz=(0.0, 0.0, 0.0)), pose(xyz=(1.0, 0.0, 0.0)))
     np.testing.assert_allclose(out[:, 4], np.linspace(0.0, 1.0, 11), atol=1e-12)
     np.testing.assert_allclose(out[:, 5:], 0.0, atol=1e-12)
-    np.testing.assert_allclose(progress(tau), np.linspace(0.0, 1.0, 11))
+    np.testing.assert_allclose(path_progress(tau), np.linspace(0.0, 1.0, 11))
 
 
 def test_the_lift_arc_keeps_its_shape() -> None:
@@ -116,7 +116,7 @@ def test_tiny_axis_is_shifted_not_amplified() -> None:
     s = np.linspace(0.0, 1.0, 21)
     tau = np.stack([pose(xyz=(0.3 * v, 0.001 * np.sin(2 * np.pi * v), 0.0)) for v in s])
     out = interpolate_trajectory(tau, tau[0], pose(xyz=(0.3, 0.1, 0.0)))
-    wobble = out[:, 5] - 0.1 * progress(tau)
+    wobble = out[:, 5] - 0.1 * path_progress(tau)
     np.testing.assert_allclose(wobble, tau[:, 5], atol=1e-12)
 
 
