@@ -1,6 +1,14 @@
 """``r2r2r reconstruct``: scan photos or video -> metric, table-aligned part assets."""
 
-from .groups import Hierarchy, PartDraft, apply_edits, build_hierarchy, cut, parts_at
+from .groups import (
+    Hierarchy,
+    PartDraft,
+    apply_edits,
+    build_hierarchy,
+    cut,
+    load_hierarchy,
+    parts_at,
+)
 from .stage import ReconstructResult, run_reconstruct
 
 __all__ = [
@@ -10,6 +18,7 @@ __all__ = [
     "apply_edits",
     "build_hierarchy",
     "cut",
+    "load_hierarchy",
     "parts_at",
     "run_reconstruct",
 ]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -337,3 +338,50 @@ def hierarchy_json(h: Hierarchy, cut_scale: float) -> dict[str, object]:
             }
         )
     return {"groups": groups, "cut_scale": cut_scale}
+
+
+def load_hierarchy(assets: Path) -> Hierarchy:
+    """Rebuild the :class:`Hierarchy` from ``hierarchy.json`` and ``points.npz`` (for the app's live cut).
+
+    Raises:
+        R2R2RError: when the files are missing or do not describe a merge tree.
+    """
+    import json
+
+    try:
+        doc = json.loads((assets / "hierarchy.json").read_text())
+        with np.load(assets / "points.npz") as f:
+            group = np.asarray(f["group"], np.int64)
+    except (OSError, KeyError, ValueError) as exc:
+        raise R2R2RError(
+            f"cannot read the part hierarchy in {assets} ({exc}); run 'r2r2r reconstruct' again"
+        ) from None
+    nodes = doc["groups"]
+    index = {g["id"]: k for k, g in enumerate(nodes)}
+    leaves = sum(1 for g in nodes if not g["children"])
+    if any(bool(g["children"]) != (k >= leaves) for k, g in enumerate(nodes)):
+        raise R2R2RError(
+            f"{assets / 'hierarchy.json'} is not a merge tree; run 'r2r2r reconstruct' again"
+        )
+    children = np.array(
+        [[index[c] for c in g["children"]] for g in nodes[leaves:]], np.int64
+    ).reshape(-1, 2)
+    scale = np.array([g["scale"] for g in nodes], np.float64)
+    size = np.array([g["points"] for g in nodes], np.int64)
+    # A leaf's object: its highest ancestor below scale 1.
+    obj_root = np.arange(len(nodes))
+    for m, (a, b) in enumerate(children):
+        k = leaves + m
+        if scale[k] < 1.0:
+            obj_root[a] = obj_root[b] = k
+    for k in range(len(nodes) - 1, -1, -1):
+        obj_root[k] = obj_root[obj_root[k]] if obj_root[k] != k else k
+    _, leaf_object = np.unique(obj_root[:leaves], return_inverse=True)
+    return Hierarchy(
+        leaves=leaves,
+        point_leaf=np.where(group >= 0, group, 0)[group >= 0],
+        leaf_object=leaf_object.reshape(-1).astype(np.int64),
+        children=children,
+        scale=scale,
+        size=size,
+    )

@@ -277,7 +277,7 @@ def _build(
         descriptors=sfm.descriptors,
         part=feat_part,
     )
-    leaf = np.where(point_part >= 0, h.point_leaf, -1).astype(np.int32)
+    leaf = h.point_leaf.astype(np.int32)
     bg = ~inside
     np.savez(
         out / "points.npz",

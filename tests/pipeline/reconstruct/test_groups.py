@@ -85,3 +85,20 @@ def test_edits_merge_rename_assign_split():
     assert (part_labels(h, assigned) == -1).sum() > 0
     with pytest.raises(R2R2RError, match="g999999"):
         apply_edits(h, parts, [PartEdit(op="rename", groups=["g999999"], name="x")])
+
+
+def test_hierarchy_round_trips_through_its_files(tmp_path):
+    import json
+
+    from pipeline.reconstruct.groups import hierarchy_json, load_hierarchy
+
+    xyz, rgb, n = _scene()
+    h = build_hierarchy(xyz, rgb, n)
+    (tmp_path / "hierarchy.json").write_text(json.dumps(hierarchy_json(h, 0.5)))
+    np.savez(tmp_path / "points.npz", group=np.r_[h.point_leaf, [-1, -1]].astype(np.int32))
+    back = load_hierarchy(tmp_path)
+    for s in (0.2, 0.5, 1.0):
+        assert np.array_equal(cut(back, s), cut(h, s))
+    assert [sorted(p.leaves) for p in parts_at(back, 1.0)] == [
+        sorted(p.leaves) for p in parts_at(h, 1.0)
+    ]
