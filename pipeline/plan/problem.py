@@ -50,9 +50,8 @@ from .robots import RobotSpec, kinematic_model
 
 FloatArray = npt.NDArray[np.float64]
 TARGET_RADIUS_M = 0.03
-MAX_PART_SPEED = (
-    0.3  # m/s; faster demo motion is slowed down uniformly (robots move slower than people)
-)
+# Demo motion faster than this is slowed down uniformly (robots move slower than people).
+MAX_PART_SPEED = 0.3  # m/s
 MAX_PART_TURN = np.radians(60.0)  # rad/s
 GRASP_TRIES = 3
 POINT_SPACING_M = 0.008
@@ -77,7 +76,15 @@ class HandTask:
 
 @dataclass(frozen=True, eq=False)
 class Outcome:
-    """The result of planning one episode index."""
+    """The result of planning one episode index.
+
+    Attributes:
+        episode: The index; ``seed`` the seed drawn from it.
+        placement: The sampled placement (None when none kept the clearance).
+        plan: The episode, when valid; otherwise ``reason`` says why not.
+        grasps: Per active arm ``(arm index, part id, T_part_tcp, width)``.
+        attempts: Grasps (or grasp pairs) tried.
+    """
 
     episode: int
     seed: int
@@ -141,9 +148,8 @@ class PlanProblem:
                 f"the demo uses {len(demo.events)} hands but robot '{robot.name}' has {len(robot.arms)} arm; "
                 "choose a two-arm robot (--robot aloha)"
             )
-        carried = {e.part for e in demo.events}
-        self.moving = {self._carried_root(p) for p in carried}
-        moving_parts = {q for m in self.moving for q in self._subtree(m)}
+        moving = {self._carried_root(e.part) for e in demo.events}
+        moving_parts = {q for m in moving for q in self._subtree(m)}
         self.obstacle_ids = [p for p in demo.part_ids if p not in moving_parts]
 
         centre, toward = self._workspace()

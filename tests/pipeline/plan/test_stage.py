@@ -282,3 +282,17 @@ def test_synthetic_examples_plan(example: str, robot: str, tmp_path: Path) -> No
     assert len(result.valid) >= 3, result.rejected
     for ep in _episodes(ws):
         assert _table_contacts(robot, ep) == 0
+
+
+def test_cancel_stops_and_keeps_the_previous_plans(pick: Workspace, tmp_path: Path) -> None:
+    import threading
+
+    ws = Workspace(tmp_path / "cancel")
+    shutil.copytree(pick.root, ws.root)
+    before = (ws.plans_dir / "manifest.json").read_text()
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(R2R2RError, match="cancelled"):
+        run_plan(ws, cancel=stop)
+    assert (ws.plans_dir / "manifest.json").read_text() == before
+    assert not list(ws.root.glob(".plans.tmp-*"))
