@@ -89,27 +89,12 @@ def fit_joint(
     angles = np.linalg.norm(rv, axis=1)
     c = T_parent_child_scan[:3, 3]  # child centroid (part origin) in the parent frame at value 0
     moved = M[:, :3, :3] @ c + M[:, :3, 3]
-    spread_rot = float(np.degrees(np.percentile(angles, 95)))
     disp = np.linalg.norm(moved - c, axis=1)
-    if spread_rot >= MIN_REVOLUTE_DEG:
-        _, _, vt = np.linalg.svd(rv * np.sqrt(w)[:, None], full_matrices=False)
-        axis = vt[0] / np.linalg.norm(vt[0])
-        values = rv @ axis
-        # (I - R_t) q = t_t for all t; q is defined up to a shift along the axis: take the
-        # point nearest the child centroid.
-        A = np.concatenate([(np.eye(3) - M[k, :3, :3]) * np.sqrt(w[k]) for k in range(F)])
-        b = np.concatenate([M[k, :3, 3] * np.sqrt(w[k]) for k in range(F)])
-        A = np.concatenate([A, 1e-3 * np.outer(axis, axis)])
-        b = np.concatenate([b, 1e-3 * axis * (axis @ c)])
-        q, *_ = np.linalg.lstsq(A, b, rcond=None)
-        q = q - axis * (axis @ (q - c))
-        joint = Joint("revolute", axis, q, values, 0.0)
-    elif float(np.percentile(disp, 95)) >= MIN_PRISMATIC_M:
-        d = M[:, :3, 3]
-        _, _, vt = np.linalg.svd(d * np.sqrt(w)[:, None], full_matrices=False)
-        axis = vt[0] / np.linalg.norm(vt[0])
-        joint = Joint("prismatic", axis, c.copy(), d @ axis, 0.0)
-    else:
+    good = w > 0.3 * w.max()
+    if (
+        float(np.degrees(np.percentile(angles[good], 90))) < MIN_REVOLUTE_DEG
+        and float(np.percentile(disp[good], 90)) < MIN_PRISMATIC_M
+    ):
         return Joint(
             "fixed",
             np.array([0.0, 0.0, 1.0]),
@@ -117,6 +102,15 @@ def fit_joint(
             np.zeros(F),
             float(np.sqrt(np.mean(disp**2))),
         )
+    scale = max(float(np.linalg.norm(c)), 0.05)
+    # A revolute joint must rotate the child on the frames where it has moved; a far-away
+    # hinge would otherwise mimic a slide.
+    moving = good & ((disp > 0.2 * disp[good].max()) | (angles > 0.2 * angles[good].max()))
+    turns = float(np.degrees(np.median(angles[moving]))) >= MIN_REVOLUTE_DEG
+    candidates = ([_revolute(M, rv, c, w)] if turns else []) + [_prismatic(M, c, w)]
+    # Model choice on the typical frame, so a few bad frames cannot flip the type.
+    costs = [_median_cost(j, M, c, good, scale) for j in candidates]
+    joint = candidates[int(np.argmin(costs))]
     # Orient the axis so the demo's motion runs towards positive values.
     if abs(joint.values.min()) > abs(joint.values.max()):
         joint = Joint(joint.type, -joint.axis, joint.origin, -joint.values, 0.0)
@@ -124,6 +118,47 @@ def fit_joint(
     pred = fitted[:, :3, :3] @ c + fitted[:, :3, 3]
     residual = float(np.sqrt(np.average(np.sum((pred - moved) ** 2, axis=1), weights=w)))
     return Joint(joint.type, joint.axis, joint.origin, joint.values, residual)
+
+
+def _revolute(M: F64, rv: F64, c: F64, w: F64) -> Joint:
+    F = len(M)
+    _, _, vt = np.linalg.svd(rv * np.sqrt(w)[:, None], full_matrices=False)
+    axis = vt[0] / np.linalg.norm(vt[0])
+    # (I - R_t) q = t_t for all t; q is defined up to a shift along the axis: take the
+    # point nearest the child centroid.
+    A = np.concatenate([(np.eye(3) - M[k, :3, :3]) * np.sqrt(w[k]) for k in range(F)])
+    b = np.concatenate([M[k, :3, 3] * np.sqrt(w[k]) for k in range(F)])
+    A = np.concatenate([A, 1e-3 * np.outer(axis, axis)])
+    b = np.concatenate([b, 1e-3 * axis * (axis @ c)])
+    q, *_ = np.linalg.lstsq(A, b, rcond=None)
+    q = q - axis * (axis @ (q - c))
+    return Joint("revolute", axis, q, rv @ axis, 0.0)
+
+
+def _prismatic(M: F64, c: F64, w: F64) -> Joint:
+    d = M[:, :3, 3]
+    w = w.copy()
+    axis = np.array([1.0, 0.0, 0.0])
+    for _ in range(3):  # reweighted: frames far off the line stop steering it
+        _, _, vt = np.linalg.svd(d * np.sqrt(w)[:, None], full_matrices=False)
+        axis = vt[0] / np.linalg.norm(vt[0])
+        off = np.linalg.norm(d - np.outer(d @ axis, axis), axis=1)
+        typical = float(np.median(off[w > 0])) if np.any(w > 0) else 0.0
+        w = np.where(off > 3 * typical + 2e-3, 0.0, w)
+        if not np.any(w > 0):
+            break
+    return Joint("prismatic", axis, c.copy(), d @ axis, 0.0)
+
+
+def _median_cost(j: Joint, M: F64, c: F64, good: npt.NDArray[np.bool_], scale: float) -> float:
+    """Median over good frames of the pose misfit: centroid distance + rotation x ``scale``."""
+    fitted = j.motion(j.values)
+    dp = np.linalg.norm(
+        (M[:, :3, :3] @ c + M[:, :3, 3]) - (fitted[:, :3, :3] @ c + fitted[:, :3, 3]), axis=1
+    )
+    rel = np.swapaxes(fitted[:, :3, :3], 1, 2) @ M[:, :3, :3]
+    ang = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    return float(np.median((dp + ang * scale)[good]))
 
 
 def constrain(T_cam_parent: F64, joint: Joint, T_parent_child_scan: F64) -> F64:

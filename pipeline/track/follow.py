@@ -285,6 +285,11 @@ class Tracker:
         t.points = np.concatenate([t.points, pts[ok]]).astype(np.float32)
         t.xy = np.concatenate([t.xy, xy[ok]]).astype(np.float32)
 
+    def _redetect_interval(self, lost: list[int]) -> int:
+        """Frames between full-frame searches: ``redetect_every``, doubling over a long loss (at most 8x)."""
+        longest = min(self.tracks[i].lost for i in lost) if lost else 0
+        return self.settings.redetect_every * min(8, 2 ** max(0, longest // 10))
+
     def step(
         self, gray: npt.NDArray[np.uint8], bgr: npt.NDArray[np.uint8] | None = None
     ) -> dict[int, Observation]:
@@ -306,7 +311,9 @@ class Tracker:
         want: list[int] = []
         if self.frame == 0 or self._since_anchor >= s.reanchor_every:
             want = list(self.tracks)
-        elif thin or (lost and self._since_detect >= s.redetect_every):
+        elif (thin and self._since_detect >= s.redetect_every) or (
+            lost and self._since_detect >= self._redetect_interval(lost)
+        ):
             want = sorted(set(lost) | set(thin))
         if want:
             self._anchor(gray, obs, want)
