@@ -199,12 +199,18 @@ def _rollout(
     tracker.set_gripper(open_widths)
     q_home = tracker.robot_qpos()
     if not tracker.solve(hover, active):
-        # No lift-over pose (a short arm reaching far): swing straight to the pre-grasp pose.
-        hover = pre
-        tracker.reset()
-        tracker.set_gripper(open_widths)
-        if not tracker.solve(hover, active):
-            return Rejection("unreachable: no IK solution for the pre-grasp pose", APPROACH)
+        # No lift-over pose (a short arm reaching far): swing straight to a pre-grasp pose,
+        # backing off less along the approach axis if need be.
+        for back in (PREGRASP_M, PREGRASP_M / 2, PREGRASP_M / 4):
+            for g in goals:
+                pre[g.arm] = _along_z(grasp[g.arm], -back)
+            hover = pre.copy()
+            tracker.reset()
+            tracker.set_gripper(open_widths)
+            if tracker.solve(hover, active):
+                break
+        else:
+            return Rejection("unreachable: no IK solution for a pre-grasp pose", APPROACH)
     q_hover = tracker.robot_qpos()
     tracker.set_robot_qpos(q_home)
     arm_cols = robot.joint_index([j for arm in robot.arms for j in arm.joints])

@@ -245,7 +245,7 @@ BUILTIN: dict[str, _Builtin] = {
         ),
         home_key=None,
         home=(0.0, -1.2, 1.0, 1.3, 0.0, 0.0),
-        T_center_base=(1.0, 0.0, 0.0, 0.0, -0.24, 0.0, 0.0),
+        T_center_base=(1.0, 0.0, 0.0, 0.0, -0.2, 0.0, 0.0),
         max_joint_velocity=3.0,
     ),
 }

@@ -4,8 +4,8 @@
 meshes and ``track/track.npz``, ``hands.npz``, ``events.json`` exactly as
 docs/formats.md describes them, for a motion given in closed form:
 
-* ``"pick"``: a 4 x 4 x 8 cm block lifted 12 cm on an arc and put down 14 cm
-  away, turning 30 degrees; a second block stands nearby as an obstacle.
+* ``"pick"``: a 4 x 4 x 8 cm block lifted ``lift`` (12 cm) on an arc and put down
+  14 cm away, turning 30 degrees; a second block stands nearby as an obstacle.
 * ``"slide"``: a drawer-like part on a prismatic joint pulled 10 cm out of a
   fixed cabinet-like box.
 * ``"lift2"``: a 30 cm bar with two 3 cm handles lifted by two hands.
@@ -55,7 +55,9 @@ def _write_part(assets: Path, pid: str, mesh: object, T: np.ndarray, parent: str
     }
 
 
-def make_task(root: Path, kind: str = "pick", *, task: Task | None = None) -> Workspace:
+def make_task(
+    root: Path, kind: str = "pick", *, task: Task | None = None, lift: float = 0.12
+) -> Workspace:
     """A task folder with the plan stage's inputs for ``kind`` (see the module docstring)."""
     bimanual = kind == "lift2"
     ws = Workspace.create(root, task or Task(name=f"simple-{kind}", bimanual=bimanual))
@@ -66,7 +68,7 @@ def make_task(root: Path, kind: str = "pick", *, task: Task | None = None) -> Wo
     if kind == "pick":
         block = trimesh.creation.box((0.04, 0.04, 0.08))
         T0 = pose(xyz=(0.0, -0.05, 0.04))
-        xyz = np.stack([0.10 * s, -0.05 + 0.10 * s, 0.04 + 0.12 * bump], axis=1)
+        xyz = np.stack([0.10 * s, -0.05 + 0.10 * s, 0.04 + lift * bump], axis=1)
         q = Rotation.from_rotvec(np.outer(np.radians(30.0) * s, [0, 0, 1])).as_quat(
             scalar_first=True
         )

@@ -296,3 +296,16 @@ def test_cancel_stops_and_keeps_the_previous_plans(pick: Workspace, tmp_path: Pa
         run_plan(ws, cancel=stop)
     assert (ws.plans_dir / "manifest.json").read_text() == before
     assert not list(ws.root.glob(".plans.tmp-*"))
+
+
+def test_so101_plans_where_its_reach_allows(tmp_path: Path) -> None:
+    """The 5-DoF SO-101 reaches a low pick (a 3 cm lift) from above; its wrist cannot lift higher."""
+    ws = make_task(tmp_path / "t", "pick", lift=0.03)
+    task = ws.load()
+    task.plan.episodes = 4
+    task.plan.robot.name = "so101"
+    ws.save(task)
+    result = run_plan(ws)
+    assert len(result.valid) >= 2, result.rejected
+    for ep in _episodes(ws):
+        assert _table_contacts("so101", ep) == 0
