@@ -22,6 +22,7 @@ import pickle
 import resource
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,8 @@ from ..progress import ProgressFn, report
 from ..render import EpisodeRenderer, RenderCancelled, RendererConfig, load_plan
 
 STAGE = "generate"
+MAX_WORKER_CRASHES = 2
+"""Pools restarted after a worker died before the run gives up."""
 
 
 class EpisodeSink(Protocol):
@@ -108,6 +111,7 @@ class EngineResult:
         peak_rss_bytes: Highest peak resident memory of any worker.
         workers: Worker processes that rendered at least one shard.
         physics_passed: Episodes that passed the physics check (None when not run).
+        restarts: Worker pools restarted after a worker died.
     """
 
     written: tuple[int, ...]
@@ -121,6 +125,7 @@ class EngineResult:
     peak_rss_bytes: int
     workers: int
     physics_passed: int | None = None
+    restarts: int = 0
 
     @property
     def demos_per_minute(self) -> float:
@@ -272,6 +277,7 @@ class _Stats:
     render: float = 0.0
     setup: float = 0.0
     peak: int = 0
+    restarts: int = 0
 
     def add(self, r: ShardResult, pids: set[int]) -> None:
         self.render += r.render_seconds
@@ -333,6 +339,7 @@ def run_episodes(
         peak_rss_bytes=stats.peak,
         workers=len(pids),
         physics_passed=collector.physics_passed if physics is not None else None,
+        restarts=stats.restarts,
     )
 
 
@@ -352,45 +359,65 @@ def _run_local(
     cancel: threading.Event | None,
     physics: PhysicsCheck | None,
 ) -> bool:
-    """Local worker processes; returns True when cancelled."""
+    """Local worker processes; returns True when cancelled.
+
+    A worker that dies (killed, out of memory, a driver fault) takes its pool with it; the
+    shards it was rendering are rendered again by a new pool (episodes are deterministic),
+    up to :data:`MAX_WORKER_CRASHES` times.
+    """
     del address
     os.environ.setdefault("MUJOCO_GL", "egl")
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
     workers = max(1, min(workers, len(shards)))
-    pool = cf.ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(stop, _lp_threads(workers))
-    )
+
+    def start() -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_init_worker, initargs=(stop, _lp_threads(workers))
+        )
+
+    pool = start()
+    todo = deque(range(len(shards)))
     pending: dict[cf.Future[ShardResult], int] = {}
     finished: dict[int, ShardResult] = {}
-    next_shard = 0
-    next_done = 0
+    next_done = crashes = 0
     cancelled = False
     try:
         while next_done < len(shards):
             if cancel is not None and cancel.is_set():
                 cancelled = True
                 break
-            while next_shard < len(shards) and len(pending) < 2 * workers:
-                pending[pool.submit(render_shard, config, shards[next_shard], None, physics)] = (
-                    next_shard
-                )
-                next_shard += 1
+            while todo and len(pending) < 2 * workers:
+                k = todo.popleft()
+                pending[pool.submit(render_shard, config, shards[k], None, physics)] = k
             ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+            broken = False
             for fut in ready:
+                if isinstance(fut.exception(), cf.process.BrokenProcessPool):
+                    broken = True
+                    continue
                 k = pending.pop(fut)
-                result = fut.result()
+                result = fut.result()  # a worker's own error (bad plan file...) ends the run
                 stats.add(result, pids)
                 finished[k] = result
+            if broken:
+                crashes += 1
+                if crashes > MAX_WORKER_CRASHES:
+                    raise R2R2RError(
+                        f"render workers died {crashes} times (out of memory or a graphics driver fault); "
+                        "lower generate.workers and run again (finished episodes are kept)"
+                    )
+                stats.restarts += 1
+                lost = sorted(pending.values())
+                pending.clear()
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = start()
+                todo = deque(lost + list(todo))
             while next_done in finished:
                 collector.add(finished.pop(next_done))
                 next_done += 1
     except RenderCancelled:
         cancelled = True
-    except cf.process.BrokenProcessPool:
-        raise R2R2RError(
-            "a render worker died (out of memory?); lower generate.workers and run again"
-        ) from None
     finally:
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)

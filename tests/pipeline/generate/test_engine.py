@@ -117,6 +117,33 @@ def test_cancel_stops_cleanly_with_whole_episodes_only(
     assert all(e.images["demo"].shape[0] == 8 for e in sink.episodes)
 
 
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_is_replaced_and_its_episodes_rendered_again(
+    config: RendererConfig, jobs: list[EpisodeJob], one_worker: MemorySink
+) -> None:
+    import os
+    import signal
+
+    import psutil
+
+    killed: list[int] = []
+
+    def on_event(event: ProgressEvent) -> None:
+        if event.done >= 1 and not killed:
+            # A worker of this run (a child of this process) dies as if out of memory.
+            children = psutil.Process().children(recursive=True)
+            victim = next(p for p in children if "spawn_main" in " ".join(p.cmdline()))
+            killed.append(victim.pid)
+            os.kill(victim.pid, signal.SIGKILL)
+
+    sink = MemorySink()
+    result = run_episodes(config, jobs, sink, workers=2, shard_size=1, progress=on_event)
+    assert killed and not result.cancelled and result.restarts == 1
+    assert [e.index for e in sink.episodes] == [0, 1, 3, 4]
+    for a, b in zip(one_worker.episodes, sink.episodes, strict=True):
+        assert np.array_equal(a.images["demo"], b.images["demo"])
+
+
 def test_nothing_to_do_starts_no_worker(config: RendererConfig, jobs: list[EpisodeJob]) -> None:
     result = run_episodes(config, jobs, MemorySink(done={j.index for j in jobs}), workers=2)
     assert result.written == () and result.workers == 0
