@@ -103,25 +103,47 @@ def synthetic(name: str, size: str) -> dict[str, float]:
         chamfer = float(np.mean(chamfer_to_mesh(pts, list(meshes.values())))) / diag
         import cv2
 
-        scores = []
+        # Reference: the exact meshes with their exact albedo textures, seen by the true cameras.
+        # The renders are lit (shading, highlights), so even this stays far from the photos.
+        scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
+        gt_meshes = []
+        for p in scene["parts"]:
+            m = trimesh.load(ws.ground_truth_dir / p["mesh"], force="mesh", process=False)
+            assert isinstance(m, trimesh.Trimesh)
+            Tp = as_matrix(np.asarray(p["T_world_part_scan"]))
+            guv = np.asarray(m.visual.uv)  # type: ignore[union-attr]
+            gtex = np.asarray(m.visual.material.image.convert("RGB"))  # type: ignore[union-attr]
+            gv = np.asarray(m.vertices) @ Tp[:3, :3].T + Tp[:3, 3]
+            gt_meshes.append((gv, np.asarray(m.faces), np.c_[guv[:, 0], 1 - guv[:, 1]], gtex))
+        Kgt = np.asarray(gt["K"])
+
+        def composite(meshes_, K_, T_cw, shape):
+            out = np.zeros(shape, np.uint8)
+            depth = np.full(shape[:2], np.inf)
+            seen = np.zeros(shape[:2], bool)
+            for v, f, uv, tex in meshes_:
+                img, mask = render_views(v, f, uv, tex, K_, T_cw, shape[1], shape[0])
+                pc = v @ T_cw[:3, :3].T + T_cw[:3, 3]
+                z = float(np.median(pc[:, 2]))
+                closer = mask & (z < depth)
+                out[closer] = img[closer]
+                depth[closer] = z
+                seen |= mask
+            return out, seen
+
+        scores, gt_scores = [], []
         for n in reg[::3]:
             photo = cv2.cvtColor(cv2.imread(str(ws.scan_path() / n)), cv2.COLOR_BGR2RGB)
-            best_img = np.zeros_like(photo)
-            best_mask = np.zeros(photo.shape[:2], bool)
-            depth = np.full(photo.shape[:2], np.inf)
-            for v, f, uv, tex in world_meshes:
-                img, mask = render_views(
-                    v, f, uv, tex, K[n], np.linalg.inv(T[n]), photo.shape[1], photo.shape[0]
-                )
-                best_img[mask] = img[mask]
-                best_mask |= mask
-            del depth
-            scores.append(psnr(best_img, photo, best_mask))
+            img, mask = composite(world_meshes, K[n], np.linalg.inv(T[n]), photo.shape)
+            scores.append(psnr(img, photo, mask))
+            img, mask = composite(gt_meshes, Kgt, np.linalg.inv(gtT[n]), photo.shape)
+            gt_scores.append(psnr(img, photo, mask))
         return {
             "registered": len(reg) / len(names),
             "rot_med_deg": float(np.median(errs)),
             "chamfer_rel": chamfer,
             "psnr_db": float(np.nanmedian(scores)),
+            "gt_psnr_db": float(np.nanmedian(gt_scores)),
             "parts": float(len(res.parts)),
             "gt_parts": float(len(meshes)),
             "seconds": seconds,
@@ -175,7 +197,8 @@ def main() -> int:
         r = synthetic(name, args.size)
         print(
             f"{name:18s} registered {r['registered']:.0%} (>=95%)  rot median {r['rot_med_deg']:.2f} deg (<=1)  "
-            f"chamfer {r['chamfer_rel']:.2%} of diag (<=2%)  PSNR {r['psnr_db']:.1f} dB (>=22)  "
+            f"chamfer {r['chamfer_rel']:.2%} of diag (<=2%)  PSNR {r['psnr_db']:.1f} dB (>=22; exact mesh+albedo "
+            f"{r['gt_psnr_db']:.1f})  "
             f"parts {r['parts']:.0f} (gt {r['gt_parts']:.0f})  {r['seconds']:.0f}s"
         )
     if not args.no_co3d and CO3D.is_dir():

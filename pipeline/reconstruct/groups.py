@@ -3,10 +3,10 @@
 Points are pooled into supervoxels (the leaves). Supervoxels that touch form
 objects: objects join only at scale 1. Inside an object, neighbouring
 supervoxels are linked by a dissimilarity ``w`` (colour difference in CIELAB
-and surface creases, concave ones weighing more), and single linkage over
-the minimum spanning tree gives the tree: two regions join at scale
-``w / (1 + w)``, so a boundary made only of edges at least ``w`` apart survives
-every cut below that scale. ``cut_scale`` 0.5 splits where ``w`` is about 1:
+and surface creases, concave ones weighing more), and adjacent regions are
+merged weakest boundary first, a boundary's ``w`` being the mean over the
+supervoxel edges across it (average linkage on the adjacency graph): two
+regions join at scale ``w / (1 + w)``. ``cut_scale`` 0.5 splits where ``w`` is about 1:
 a CIELAB difference of :data:`COLOUR_UNIT` or a concave crease of
 :data:`CREASE_UNIT_DEG`. :func:`cut` is pure and takes milliseconds, so the
 app's slider can call it live; :func:`apply_edits` re-applies the user's
@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import R2R2RError
@@ -95,6 +95,63 @@ def _lab(rgb: npt.ArrayLike) -> F64:
     return lab * np.array([100.0 / 255.0, 1.0, 1.0]) - np.array([0.0, 128.0, 128.0])
 
 
+def _merge_by_boundary(
+    n: int,
+    a: I64,
+    b: I64,
+    w: F64,
+    children: list[tuple[int, int]],
+    scales: list[float],
+    sizes: list[int],
+) -> list[int]:
+    """Agglomerate adjacent regions, weakest boundary first; returns the roots left.
+
+    A boundary's strength is the mean weight of the supervoxel edges across it
+    (average linkage on the adjacency graph), so a few weak edges cannot leak
+    two distinct parts together the way single linkage would.
+    """
+    import heapq
+
+    nbr: list[dict[int, list[float]]] = [{} for _ in range(n)]
+    for i, j, x in zip(a.tolist(), b.tolist(), w.tolist(), strict=True):
+        for u, v in ((i, j), (j, i)):
+            acc = nbr[u].setdefault(v, [0.0, 0.0])
+            acc[0] += x
+            acc[1] += 1.0
+    heap = [(acc[0] / acc[1], u, v) for u in range(n) for v, acc in nbr[u].items() if u < v]
+    heapq.heapify(heap)
+    alive = set(range(n))
+    while heap:
+        mean, u, v = heapq.heappop(heap)
+        if u not in alive or v not in alive:
+            continue
+        acc = nbr[u].get(v)
+        if acc is None or abs(acc[0] / acc[1] - mean) > 1e-12:
+            continue
+        k = len(nbr)
+        children.append((u, v))
+        scales.append(max(mean / (1.0 + mean), scales[u], scales[v]))
+        sizes.append(sizes[u] + sizes[v])
+        merged: dict[int, list[float]] = {}
+        for src in (u, v):
+            for t, (sw, sc) in nbr[src].items():
+                if t in (u, v):
+                    continue
+                m = merged.setdefault(t, [0.0, 0.0])
+                m[0] += sw
+                m[1] += sc
+                del nbr[t][src]
+        nbr.append(merged)
+        nbr[u] = {}
+        nbr[v] = {}
+        alive -= {u, v}
+        alive.add(k)
+        for t, m in merged.items():
+            nbr[t][k] = m
+            heapq.heappush(heap, (m[0] / m[1], t, k))
+    return sorted(alive)
+
+
 def build_hierarchy(xyz: npt.ArrayLike, rgb: npt.ArrayLike, normal: npt.ArrayLike) -> Hierarchy:
     """The group tree of ``(N, 3)`` object points (table and background removed), metres.
 
@@ -135,33 +192,12 @@ def build_hierarchy(xyz: npt.ArrayLike, rgb: npt.ArrayLike, normal: npt.ArrayLik
     concave = np.sum((nrm[a] - nrm[b]) * (centre[a] - centre[b]), axis=1) < 0
     crease = angle / CREASE_UNIT_DEG * np.where(concave, 1.0, 0.35)
     w = np.maximum(colour, crease) + 1e-9
-    mst = minimum_spanning_tree(coo_matrix((w, (a, b)), shape=(n, n))).tocoo()
-    order = np.argsort(mst.data, kind="stable")
-    edges = [(float(mst.data[k]), int(mst.row[k]), int(mst.col[k])) for k in order]
-
-    parent = np.arange(n)
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = int(parent[x])
-        return x
-
-    node_of = np.arange(n)
     children: list[tuple[int, int]] = []
     scales = [0.0] * n
     sizes = counts.astype(np.int64).tolist()
-    for weight, i, j in edges:
-        ri, rj = find(i), find(j)
-        if ri == rj:
-            continue
-        children.append((int(node_of[ri]), int(node_of[rj])))
-        scales.append(max(weight / (1.0 + weight), scales[node_of[ri]], scales[node_of[rj]]))
-        sizes.append(sizes[node_of[ri]] + sizes[node_of[rj]])
-        parent[rj] = ri
-        node_of[ri] = n + len(children) - 1
+    roots_alive = _merge_by_boundary(n, a, b, w, children, scales, sizes)
     # Objects join last, at scale 1 (a cut below 1 never joins separate objects).
-    roots = sorted({int(node_of[find(i)]) for i in range(n)}, key=lambda k: -sizes[k])
+    roots = sorted(roots_alive, key=lambda k: -sizes[k])
     while len(roots) > 1:
         x, y = roots.pop(0), roots.pop(0)
         children.append((x, y))

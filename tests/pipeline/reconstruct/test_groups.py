@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -60,11 +62,16 @@ def test_colour_boundary_is_a_part_at_mid_scale_not_at_high_scale():
     assert len(parts_at(h, 0.99)) == 1
 
 
-@settings(max_examples=15, deadline=None)
+@functools.cache
+def _small_hierarchy():
+    xyz, rgb, n = _scene()
+    return build_hierarchy(xyz[::6], rgb[::6], n[::6])
+
+
+@settings(max_examples=30, deadline=None)
 @given(st.lists(st.floats(0.0, 1.0), min_size=2, max_size=6))
 def test_coarser_scale_never_gives_more_groups(scales):
-    xyz, rgb, n = _scene()
-    h = build_hierarchy(xyz[::6], rgb[::6], n[::6])
+    h = _small_hierarchy()
     counts = [len(cut(h, s)) for s in sorted(scales)]
     assert counts == sorted(counts, reverse=True)
 
