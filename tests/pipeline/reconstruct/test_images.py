@@ -66,3 +66,32 @@ def test_blurry_frames_are_dropped():
     sharp = np.array([100.0, 100.0, 5.0, 100.0, 100.0, 5.0])
     keep = select_frames(np.ones(6), sharp, 6)
     assert 2 not in keep and 5 not in keep
+
+
+def test_video_is_sampled_by_motion_and_blurry_frames_dropped(tmp_path):
+    import av
+
+    from pipeline.reconstruct.images import load_video
+
+    rng = np.random.default_rng(3)
+    scene = rng.integers(0, 255, (120, 400, 3), dtype=np.uint8)
+    scene = cv2.resize(cv2.resize(scene, (100, 30)), (400, 120), interpolation=cv2.INTER_NEAREST)
+    path = tmp_path / "scan.mp4"
+    blurry = set(range(5, 60, 7))
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("mpeg4", rate=30)
+        stream.width, stream.height = 160, 120  # type: ignore[attr-defined]
+        stream.pix_fmt = "yuv420p"  # type: ignore[attr-defined]
+        for i in range(60):
+            frame = scene[:, i * 4 : i * 4 + 160].copy()
+            if i in blurry:
+                frame = cv2.GaussianBlur(frame, (0, 0), 6)
+            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):  # type: ignore[attr-defined]
+                out.mux(packet)
+        for packet in stream.encode():  # type: ignore[attr-defined]
+            out.mux(packet)
+    scan = load_video(path, tmp_path / "work", 640, target=30)
+    kept = [int(n[6:11]) for n in scan.names]
+    assert scan.video and len(kept) >= 15
+    assert not blurry & set(kept)
+    assert (scan.width, scan.height) == (160, 120)
