@@ -247,7 +247,7 @@ class ArmTracker:
         posture_cost: Weight of the pull towards home.
     """
 
-    def __init__(self, scene: IkScene, dt: float, *, posture_cost: float = 1e-3) -> None:
+    def __init__(self, scene: IkScene, dt: float, *, posture_cost: float = 1e-4) -> None:
         self.scene = scene
         self.dt = dt
         robot = scene.robot
