@@ -63,7 +63,7 @@ def _assets(ws: Workspace, which: str) -> str:
     from tests.pipeline.track.gt_assets import build_gt_assets
 
     build_gt_assets(ws)
-    return "ground-truth fixture (reconstruct not landed)"
+    return "ground-truth fixture tests/pipeline/track/gt_assets.py"
 
 
 def _gt_centres(gt: Path, scene: dict) -> dict[str, np.ndarray]:
@@ -242,17 +242,18 @@ def main() -> int:
             print(
                 f"    {part:14s} rot med {v['rot_median']:.2f} p95 {v['rot_p95']:.2f} | trans med {v['trans_median_pct']:.2f}% | no pose {v['no_pose_pct']:.1f}%"
             )
-    rm = max(r["rot_median"] for r in results.values())
-    rp = max(r["rot_p95"] for r in results.values())
-    tm = max(r["trans_median_pct"] for r in results.values())
-    npct = max(r["no_pose_pct"] for r in results.values())
+    per_part = [v for r in results.values() for v in r["parts"].values()]
+    rm = max(v["rot_median"] for v in per_part)
+    rp = max(v["rot_p95"] for v in per_part)
+    tm = max(v["trans_median_pct"] for v in per_part)
+    npct = max(v["no_pose_pct"] for v in per_part)
     parts_ok = all(v["part_ok"] for r in results.values() for v in r["grasp"].values())
     gerr = max((v["grasp_err"] or 0) for r in results.values() for v in r["grasp"].values())
     jerr = [v["axis_err_deg"] for r in results.values() for v in r["joints"].values()]
     jtype = all(v["type_ok"] for r in results.values() for v in r["joints"].values())
     fps = min(r["fps"] for r in results.values())
     fps_cpu = min(r["fps_cpu"] for r in results.values())
-    print(f"\ntrack benchmark ({args.size}; assets from {source}; worst task per figure):")
+    print(f"\ntrack benchmark ({args.size}; assets from {source}; worst part or task per figure):")
     print(f"  rotation error median  {rm:6.2f} deg   (target <= 1)")
     print(f"  rotation error p95     {rp:6.2f} deg   (target <= 3)")
     print(f"  translation median     {tm:6.2f} %     (target <= 2% of object size)")
