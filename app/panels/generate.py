@@ -37,22 +37,35 @@ def dataset_videos(dataset: Path) -> list[Path]:
 
 
 def sample_frames(videos: list[Path], count: int = 6, *, width: int = 160) -> list[np.ndarray]:
-    """``count`` RGB frames spread over the first videos, downscaled to ``width`` px."""
+    """``count`` RGB frames spread over the first videos, downscaled to ``width`` px.
+
+    Decoded with PyAV: LeRobot writes AV1, which OpenCV's FFmpeg build cannot decode.
+    """
+    import av
+
     frames: list[np.ndarray] = []
-    for path in videos[: max(1, count // 2)]:
-        cap = cv2.VideoCapture(str(path))
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        want = max(1, count // max(1, min(len(videos), count // 2 or 1)))
-        for i in np.linspace(0, max(n - 1, 0), want).astype(int):
-            cap.set(cv2.CAP_PROP_POS_FRAMES, int(i))
-            ok, bgr = cap.read()
-            if ok:
-                h, w = bgr.shape[:2]
-                small = cv2.resize(
-                    bgr, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA
-                )
-                frames.append(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
-        cap.release()
+    per_video = max(1, count // max(1, min(len(videos), 3)))
+    for path in videos[:3]:
+        try:
+            with av.open(str(path)) as container:
+                stream = container.streams.video[0]
+                n = max(int(stream.frames or 0), 1)
+                wanted = set(np.linspace(0, n - 1, per_video).astype(int).tolist())
+                for i, frame in enumerate(container.decode(stream)):
+                    if i in wanted:
+                        rgb = frame.to_ndarray(format="rgb24")
+                        h, w = rgb.shape[:2]
+                        frames.append(
+                            cv2.resize(
+                                rgb,
+                                (width, max(1, round(h * width / w))),
+                                interpolation=cv2.INTER_AREA,
+                            )
+                        )
+                    if i >= max(wanted):
+                        break
+        except (av.FFmpegError, OSError, IndexError):
+            continue
         if len(frames) >= count:
             break
     return frames[:count]
@@ -283,9 +296,9 @@ class GeneratePanel(Panel):
         name = f"{self.state.task.name}-lerobot.zip"
         client = getattr(event, "client", None)
         if client is not None:
-            client.send_file_download(name, data, save_immediately=False)
+            client.send_file_download(name, data, save_immediately=True)
         else:
-            self.server.send_file_download(name, data, save_immediately=False)
+            self.server.send_file_download(name, data, save_immediately=True)
         self.export_info.content = html.escape(f"sent {name} ({len(data) / 1e6:.1f} MB)")
 
     # Reactions.

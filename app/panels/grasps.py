@@ -296,7 +296,6 @@ class GraspsPanel(Panel):
             int(self.count.value),
             str(self.hand.value),
         )
-        T_world_part = self.part_pose[name]
 
         def work(progress: Any, cancel: threading.Event) -> tuple[str, list[Candidate]]:
             import trimesh
@@ -308,13 +307,14 @@ class GraspsPanel(Panel):
             arm = robot.arms[0] if hand == "right" or len(robot.arms) == 1 else robot.arms[-1]
             mesh = trimesh.load(part.grasp_mesh, force="mesh", process=False)
             assert isinstance(mesh, trimesh.Trimesh)
+            # Only the sampler's core arguments: the planner adds context (fingertips,
+            # surroundings) that a quick look from the app does without.
             grasps = sample_grasps(
                 part.id,
                 mesh,
                 gripper_geometry(robot, arm),
                 np.random.default_rng(task.plan.seed),
                 k=k,
-                T_world_parts=[T_world_part],
             )
             return name, [
                 Candidate(

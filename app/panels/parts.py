@@ -241,6 +241,8 @@ class PartsPanel(Panel):
                 fov=float(2 * np.arctan2(cams.height / 2, fy)) if fy > 0 else 1.0,
                 aspect=cams.width / max(cams.height, 1),
                 scale=0.03,
+                thickness=1.5,
+                thickness_units="screen",
                 color=(90, 90, 220),
                 wxyz=cam.T_world_cam[:4],
                 position=cam.T_world_cam[4:],

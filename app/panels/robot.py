@@ -302,6 +302,8 @@ class RobotPanel(Panel):
                 fov=float(np.deg2rad(cam.fovy_deg)),
                 aspect=aspect,
                 scale=0.08,
+                thickness=2.0,
+                thickness_units="screen",
                 color=(220, 80, 40) if str(self.camera.value) == cam.name else (60, 60, 60),
                 wxyz=T[:4],
                 position=T[4:],

@@ -44,6 +44,7 @@ class TrackPanel(Panel):
     name = "track"
     label = "Track"
     view = "track"
+    gizmo_scale = 0.15
 
     def build(self) -> None:
         gui = self.gui
@@ -169,6 +170,8 @@ class TrackPanel(Panel):
             fov=float(2 * np.arctan2(K[1, 2], K[1, 1])),
             aspect=float(K[0, 2] / max(K[1, 2], 1e-6)),
             scale=0.08,
+            thickness=2.0,
+            thickness_units="screen",
             color=(40, 40, 40),
             wxyz=track.T_world_cam[:4],
             position=track.T_world_cam[4:],
@@ -468,7 +471,7 @@ class TrackPanel(Panel):
         self._fix_frame = frame
         self.gizmo = self.scene.add_transform_controls(
             f"{self.scene_root()}/fix_gizmo",
-            scale=0.12,
+            scale=self.gizmo_scale,
             wxyz=T[:4],
             position=T[4:],
             depth_test=False,

@@ -45,8 +45,14 @@ def build_task(
     width: int = 320,
     height: int = 240,
     fps: float = 30.0,
+    plans: int = 0,
+    plan_steps: int = 12,
 ) -> Workspace:
-    """Write a task with reconstruct and track outputs (and their manifests) into ``root``."""
+    """Write a task with reconstruct and track outputs (and their manifests) into ``root``.
+
+    With ``plans > 0`` it also writes that many Panda episodes (``plans/``, the
+    last one rejected) so the preview, generate and export can run.
+    """
     ws = Workspace.create(root, Task(name=name, instruction="move the boxes"), exist_ok=True)
     rng = np.random.default_rng(0)
     (ws.root / "inputs" / "scan").mkdir(parents=True, exist_ok=True)
@@ -197,4 +203,61 @@ def build_task(
             writer.write(img)
         writer.release()
     write_manifest(ws, "track", inputs_digest(ws, "track"))
+    if plans:
+        write_plans(ws, plans, plan_steps, T[0])
     return ws
+
+
+def write_plans(ws: Workspace, count: int, steps: int, T_world_part0: np.ndarray) -> None:
+    """Panda episodes that carry part 0 a little, TCP poses from MuJoCo forward kinematics."""
+    import mujoco
+
+    from pipeline.plan.robots import get_robot, robot_mjspec
+
+    robot = get_robot("panda")
+    T_world_base = pose((1, 0, 0, 0), (-0.55, 0.0, 0.0))
+    model = robot_mjspec(robot, T_world_base=T_world_base, visual=False).compile()
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, robot.arms[0].tcp_site)
+    home = np.asarray(robot.home, np.float64)
+    P = T_world_part0.shape[0]
+    valid = list(range(count - 1)) if count > 1 else [0]
+    for e in valid:
+        s = np.linspace(0.0, 1.0, steps)
+        qpos = np.tile(home, (steps, 1))
+        qpos[:, 0] += 0.3 * s + 0.05 * e
+        qpos[:, 1] += 0.2 * np.sin(np.pi * s)
+        eef = np.zeros((steps, 1, 7))
+        for t in range(steps):
+            data.qpos[:] = qpos[t]
+            mujoco.mj_kinematics(model, data)
+            R = data.site_xmat[site].reshape(3, 3)
+            from pipeline.geometry.poses import from_matrix
+
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = R, data.site_xpos[site]
+            eef[t, 0] = from_matrix(M)
+        parts_t = np.tile(T_world_part0[None], (steps, 1, 1))
+        parts_t[:, 0, 4] += 0.1 * s
+        np.savez(
+            ws.plans_dir / f"episode_{e:06d}.npz",
+            seed=np.int64(e),
+            robot=np.array("panda"),
+            joint_names=np.array(robot.joint_names),
+            qpos=qpos,
+            gripper=(s > 0.3).astype(np.float32),
+            T_world_eef=eef,
+            part_ids=np.array([str(p) for p in range(P)]),
+            T_world_part=parts_t,
+            phase=np.minimum((s * 5).astype(np.uint8), 4),
+            placement_json=np.array("{}"),
+            fps=np.float64(10.0),
+            T_world_base=T_world_base,
+        )
+    rejected = (
+        [{"episode": count - 1, "reason": "IK failed: target out of reach at step 3"}]
+        if count > 1
+        else []
+    )
+    (ws.plans_dir / "rejected.json").write_text(json.dumps(rejected))
+    write_manifest(ws, "plan", inputs_digest(ws, "plan"), valid=valid, robot="panda")

@@ -84,6 +84,7 @@ def test_watcher_thread_sees_outside_edits_and_manifests(state: TaskState) -> No
     changes: list[TaskChange] = []
     artifacts: list[ArtifactChange] = []
     got = threading.Event()
+
     def on_change(c: TaskChange) -> None:
         changes.append(c)
         got.set()
