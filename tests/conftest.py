@@ -12,3 +12,50 @@ os.environ.setdefault("MENAGERIE_ROOT", str(SHARED / "menagerie"))
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+import shutil  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def staged_toy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small ``pick_toy`` example after the real reconstruct, track and plan stages.
+
+    Built once per test session in a temporary folder (never from a cache of an
+    older code version). Tests that change it must copy it first (``copy_task``).
+    """
+    from pipeline.plan import run_plan
+    from pipeline.reconstruct import run_reconstruct
+    from pipeline.synthetic import build_example
+    from pipeline.task import Workspace
+    from pipeline.track import run_track
+
+    example = build_example("pick_toy", size="small")
+    root = tmp_path_factory.mktemp("staged") / "pick_toy"
+    shutil.copytree(example.root, root)
+    ws = Workspace.open(root)
+    task = ws.load()
+    task.plan.episodes = 4
+    task.generate.episodes = 2
+    task.generate.workers = 1
+    task.render.width = task.render.height = 96
+    ws.save(task)
+    run_reconstruct(ws)
+    run_track(ws, use_cache=False)
+    run_plan(ws)
+    return root
+
+
+@pytest.fixture
+def copy_task(tmp_path: Path) -> Callable[[Path], Path]:
+    """Copy a task folder into this test's tmp dir, so the test may damage it."""
+
+    def copy(src: Path) -> Path:
+        dst = tmp_path / src.name
+        shutil.copytree(src, dst, symlinks=True)
+        return dst
+
+    return copy

@@ -175,9 +175,11 @@ def load_demo(ws: Workspace) -> Demo:
     fingertips = full[:, :, [THUMB_TIP, INDEX_TIP], :]
     wrists = full[:, :, WRIST, :]
 
+    # events.json names parts (docs/formats.md); ids are accepted too.
+    to_id = {p.name: p.id for p in parts} | {p.id: p.id for p in parts}
     events = []
     for h in events_doc.get("hands", []):
-        part = str(h["part"])
+        part = to_id.get(str(h["part"]), str(h["part"]))
         if part not in part_ids:
             raise R2R2RError(
                 f"events.json: hand '{h['hand']}' grasps unknown part '{part}'; re-run the track stage"
@@ -207,8 +209,8 @@ def load_demo(ws: Workspace) -> Demo:
         lo, hi = (float(v) for v in j.get("range", (-np.inf, np.inf)))
         joints.append(
             Joint(
-                str(j["parent"]),
-                str(j["child"]),
+                to_id.get(str(j["parent"]), str(j["parent"])),
+                to_id.get(str(j["child"]), str(j["child"])),
                 str(j["type"]),
                 axis / norm,
                 np.asarray(j["origin_world"], np.float64),

@@ -27,7 +27,6 @@ from ..errors import R2R2RError
 from ..geometry.poses import compose, invert, transform_points
 from ..progress import ProgressFn, report
 from ..task import Task, Workspace
-from ..task.sections.plan import Placement, PlanSettings
 from ..task.sections.reconstruct import ReconstructSettings, ScaleHint
 from ._hand import HandPose, hand_capsules
 from ._io import save_jpeg, save_json, save_npz, write_video
@@ -232,8 +231,9 @@ def _build(
     rng = np.random.default_rng([seed, EXAMPLES.index(name)])
     scene = BUILDERS[name](rng, size.texture)
     env = _environment(rng, size)
-    # What a person would type in: the instruction, bimanual, a ruler-measured scale hint and
-    # default placements for the object they moved.
+    # What a person would type in before reconstruction: the instruction, bimanual and a
+    # ruler-measured scale hint. Placements are keyed by part names, which exist only once
+    # reconstruct has found the parts, so the defaults apply until someone names them.
     task = Task(
         name=name,
         instruction=scene.instruction,
@@ -241,7 +241,6 @@ def _build(
         reconstruct=ReconstructSettings(
             scale=ScaleHint(kind="object_extent", distance_m=round(scene.largest_extent(), 3))
         ),
-        plan=PlanSettings(placements={scene.root_of(scene.moved_part): Placement()}),
     )
     ws = Workspace.create(root, task)
     gt = ws.ground_truth_dir

@@ -72,7 +72,7 @@ def _meshes(ws: Workspace) -> dict[str, trimesh.Trimesh]:
 def test_layout_and_task(mug: Workspace) -> None:
     task = mug.load()
     assert task.name == "mug_coffee_maker" and not task.bimanual
-    assert "mug" in task.instruction and list(task.plan.placements) == ["mug"]
+    assert "mug" in task.instruction and task.plan.placements == {}
     # The ruler-measured hint a person would give: the coffee maker's bounding-box diagonal.
     assert task.reconstruct.scale is not None
     assert task.reconstruct.scale.distance_m == pytest.approx(
