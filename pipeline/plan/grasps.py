@@ -12,7 +12,9 @@
    direction), then checked in that order against the gripper's real collision
    geometry (convex hulls of the robot model's geoms with the jaws open): any
    part surface point inside the gripper, or any gripper point below the table,
-   rejects it. Near-duplicates are suppressed so the top K differ.
+   rejects it; one that would hit another object along the demo's path is only
+   kept as a fallback, after every clear one. Near-duplicates are suppressed so
+   the top K differ.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ FloatArray = npt.NDArray[np.float64]
 FRICTION = 0.5  # friction coefficient of the cone test
 MIN_WIDTH_M = 0.004
 APPROACH_WEIGHT_M = 0.1  # metres of fingertip distance one unit of approach misalignment is worth
+ROLLS = 12  # approach directions tried around each closing axis
 HULL_VERTICES = 48  # per gripper geom; a hull of a subset lies inside the true one
 
 
@@ -397,7 +400,7 @@ def sample_grasps(
     contacts, _ = antipodal_pairs(mesh, rng, samples=samples, max_width=gripper.width_open - 0.004)
     if len(contacts) == 0:
         return []
-    rolls = 12
+    rolls = ROLLS
     frames = grasp_frames(contacts, rolls)
     pair = np.repeat(np.arange(len(contacts)), rolls)
     score = fingertip_distance(contacts, tips)[pair]
@@ -413,6 +416,7 @@ def sample_grasps(
     widths = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)[pair]
 
     kept: list[Grasp] = []
+    backup: list[Grasp] = []  # clear of the part and the table, not of the other objects
     for checks, i in enumerate(np.argsort(score, kind="stable")):
         if len(kept) >= k or checks >= max_checks:
             break
@@ -420,12 +424,14 @@ def sample_grasps(
         if any(
             np.linalg.norm(T[4:] - np.asarray(g.T_part_grasp[4:])) < 0.01
             and rotation_angle_deg(T[:4], g.T_part_grasp[:4]) < 25.0
-            for g in kept
+            for g in (*kept, *backup)
         ):
             continue
-        if (
-            gripper_hits(gripper, tcp_pose(T, widths[i], gripper.jaw_offset), points, around)
-            is None
-        ):
-            kept.append(Grasp(part, tuple(float(v) for v in T), float(widths[i]), float(score[i])))
-    return kept
+        why = gripper_hits(gripper, tcp_pose(T, widths[i], gripper.jaw_offset), points, around)
+        grasp = Grasp(part, tuple(float(v) for v in T), float(widths[i]), float(score[i]))
+        if why is None:
+            kept.append(grasp)
+        elif why == "object" and len(backup) < k:
+            backup.append(grasp)
+    # The other objects are checked along the demo's path only; the IK checks the real one.
+    return kept + backup[: k - len(kept)]
