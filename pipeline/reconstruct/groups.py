@@ -35,8 +35,8 @@ from ..task.sections.reconstruct import PartEdit
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 SUPERVOXELS_PER_DIAGONAL = 40
-COLOUR_UNIT = 30.0
-CREASE_UNIT_DEG = 50.0
+COLOUR_UNIT = 45.0
+CREASE_UNIT_DEG = 75.0
 MIN_PART_FRACTION = 0.03
 
 
@@ -261,21 +261,46 @@ def group_id(node: int) -> str:
 
 
 def parts_at(h: Hierarchy, scale: float) -> list[PartDraft]:
-    """One draft per group of the cut; groups under :data:`MIN_PART_FRACTION` of their object join its largest part."""
+    """One draft per group of the cut.
+
+    A group under :data:`MIN_PART_FRACTION` of its object is a fragment, not a
+    part: it joins the kept group it is merged with first, going up the tree.
+    """
     groups = cut(h, scale)
     obj_points = np.zeros(int(h.leaf_object.max()) + 1, np.int64)
     np.add.at(obj_points, h.leaf_object, h.size[: h.leaves])
+    par = h.parent()
     drafts: list[PartDraft] = []
-    big_of_object: dict[int, PartDraft] = {}
+    owner: dict[int, PartDraft] = {}
+    fragments: list[int] = []
     for g in groups:
         leaves = h.leaves_under(int(g))
         obj = int(h.leaf_object[leaves[0]])
-        if int(h.size[g]) < MIN_PART_FRACTION * obj_points[obj] and obj in big_of_object:
-            big_of_object[obj].leaves.update(leaves.tolist())
+        if int(h.size[g]) < MIN_PART_FRACTION * obj_points[obj]:
+            fragments.append(int(g))
             continue
         d = PartDraft(name="", role="part", nodes=[int(g)], leaves=set(leaves.tolist()))
         drafts.append(d)
-        big_of_object.setdefault(obj, d)
+        owner[int(g)] = d
+    if not drafts:
+        # Every group is a fragment: the largest becomes a part all the same.
+        g = fragments.pop(0)
+        d = PartDraft(name="", role="part", nodes=[g], leaves=set(h.leaves_under(g).tolist()))
+        drafts.append(d)
+        owner[g] = d
+    # The kept group under each node, for fragments to find their nearest part.
+    below: dict[int, PartDraft] = {}
+    for g, d in owner.items():
+        k = g
+        while k >= 0 and k not in below:
+            below[k] = d
+            k = int(par[k])
+    for g in fragments:
+        k = g
+        while k >= 0 and k not in below:
+            k = int(par[k])
+        target = below.get(k, drafts[0])
+        target.leaves.update(h.leaves_under(g).tolist())
     for i, d in enumerate(drafts):
         d.name = f"part_{i}"
     return drafts
