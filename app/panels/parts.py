@@ -60,17 +60,80 @@ def group_colours(group: np.ndarray, parts: list[PartInfo]) -> np.ndarray:
     return out
 
 
+class Groups:
+    """Point groups at a cut of ``pipeline.reconstruct``'s hierarchy (leaf groups when it cannot be loaded).
+
+    ``points.npz`` gives each point its leaf group; the hierarchy says which
+    group holds that leaf at a given cut scale, which is what a click picks
+    and what part edits name (``g<node>``, as in ``hierarchy.json``).
+    """
+
+    def __init__(self, ws: Any, points: Points) -> None:
+        self.points = points
+        self.h: Any = None
+        found = pipeline_function("reconstruct", "load_hierarchy")
+        if found.fn is not None:
+            try:
+                self.h = found.fn(ws.assets_dir)
+            except Exception:  # an older or foreign hierarchy.json: fall back to leaf groups
+                self.h = None
+
+    def node_at(self, leaf: int, scale: float) -> int:
+        """The group holding ``leaf`` at ``scale``."""
+        if self.h is None or leaf < 0:
+            return leaf
+        from pipeline.reconstruct import cut
+
+        for node in cut(self.h, scale):
+            if leaf in set(self.h.leaves_under(int(node)).tolist()):
+                return int(node)
+        return leaf
+
+    def mask(self, nodes: list[int]) -> np.ndarray:
+        """Which points lie under the given groups."""
+        if self.h is None:
+            return np.isin(self.points.group, nodes)
+        leaves = np.concatenate(
+            [self.h.leaves_under(n) for n in nodes if n >= 0] or [np.zeros(0, np.int64)]
+        )
+        return np.isin(self.points.group, leaves)
+
+    def labels(self, scale: float, edits: list[PartEdit]) -> np.ndarray | None:
+        """Part index per point at ``scale`` with the edits applied (-1: table/background), or None."""
+        if self.h is None:
+            return None
+        from pipeline.reconstruct import apply_edits, parts_at
+        from pipeline.reconstruct.groups import part_labels
+
+        drafts = apply_edits(self.h, parts_at(self.h, scale), edits)
+        labels = np.asarray(part_labels(self.h, drafts), np.int64)
+        group = self.points.group
+        if len(labels) == len(group):
+            return labels
+        # The hierarchy covers the object points only (group >= 0); the rest is table/background.
+        inside = group >= 0
+        if int(inside.sum()) != len(labels):
+            return None
+        out = np.full(len(group), -1, np.int64)
+        out[inside] = labels
+        return out
+
+
 def _xyz(p: np.ndarray) -> tuple[float, float, float]:
     return (float(p[0]), float(p[1]), float(p[2]))
 
 
 def world_to_sfm(p_world: np.ndarray, table: dict[str, Any] | None) -> np.ndarray:
-    """A world point back in reconstruction (SfM) units: ``p_world = scale * (T_world_sfm * p_sfm)``."""
+    """A world point back in reconstruction (SfM) units.
+
+    ``table.json`` stores the similarity as a rotation-and-translation pose plus
+    ``scale``: ``p_world = scale * R p_sfm + t``, so ``p_sfm = R^T (p_world - t) / scale``.
+    """
     if not table:
         return p_world
     T = np.asarray(table.get("T_world_sfm", [1, 0, 0, 0, 0, 0, 0]), dtype=np.float64)
     scale = float(table.get("scale", 1.0)) or 1.0
-    return transform_points(invert(T), p_world[None] / scale)[0]
+    return transform_points(invert(T), p_world[None])[0] / scale
 
 
 class PartsPanel(Panel):
@@ -165,6 +228,7 @@ class PartsPanel(Panel):
         ws = self.ctx.ws
         self.points = load_points(ws)
         self.parts = load_parts(ws) or []
+        self.groups = Groups(ws, self.points) if self.points is not None else None
         self.ctx.views.clear("scan")
         self.scene_root()
         self.cloud = None
@@ -187,12 +251,17 @@ class PartsPanel(Panel):
         pts = self.points
         if self.colour_by.value == "photo":
             rgb = pts.rgb
-        elif labels is not None:
-            rgb = np.array(
-                [colour(int(i)) for i in range(int(labels.max(initial=0)) + 2)], np.uint8
-            )[labels + 1]
         else:
-            rgb = group_colours(pts.group, self.parts)
+            if labels is None and self.groups is not None:
+                task = self.state.task
+                labels = self.groups.labels(task.reconstruct.cut_scale, task.reconstruct.part_edits)
+            if labels is not None:
+                lut = np.array(
+                    [colour(i - 1) for i in range(int(labels.max(initial=0)) + 2)], np.uint8
+                )
+                rgb = lut[labels + 1]
+            else:
+                rgb = group_colours(pts.group, self.parts)
         self.cloud = self.scene.add_point_cloud(
             f"{self.scene_root()}/points",
             pts.xyz,
@@ -289,7 +358,12 @@ class PartsPanel(Panel):
     def pick_point(self, index: int, *, add: bool = False) -> None:
         """Select the group of point ``index`` (add to the selection with ``add``)."""
         assert self.points is not None
-        g = int(self.points.group[index])
+        leaf = int(self.points.group[index])
+        if leaf < 0:
+            self.say("that point is table/background, not a part group")
+            return
+        assert self.groups is not None
+        g = self.groups.node_at(leaf, float(self.cut.value))
         if add:
             chosen = (
                 [s for s in self.selected if s != g] if g in self.selected else [*self.selected, g]
@@ -305,7 +379,8 @@ class PartsPanel(Panel):
         if not groups or self.points is None:
             self.selection.content = "Click a point to pick its group (shift-click: add)."
             return
-        mask = np.isin(self.points.group, groups)
+        assert self.groups is not None
+        mask = self.groups.mask(groups)
         self.scene.add_point_cloud(
             root,
             self.points.xyz[mask],
@@ -313,9 +388,13 @@ class PartsPanel(Panel):
             point_size=float(self.point_size.value) / 1000.0 * 1.6,
             point_shape="circle",
         )
-        owners = [p.name for p in self.parts if any(str(g) in p.groups for g in groups)]
+        owners = [
+            p.name
+            for p in self.parts
+            if any(f"g{g}" in p.groups or str(g) in p.groups for g in groups)
+        ]
         self.selection.content = html.escape(
-            f"selected group(s) {groups} ({int(mask.sum())} points)"
+            f"selected group(s) {', '.join(f'g{g}' for g in groups)} ({int(mask.sum())} points)"
             + (f", in {', '.join(owners)}" if owners else "")
         )
 
@@ -333,13 +412,14 @@ class PartsPanel(Panel):
         if op == "merge" and len(self.selected) < 2:
             self.say("shift-click at least two groups to merge", error=True)
             return
-        edit = PartEdit(op=op, groups=[str(g) for g in self.selected], name=name, role=role)  # type: ignore[arg-type]
+        edit = PartEdit(op=op, groups=[f"g{g}" for g in self.selected], name=name, role=role)  # type: ignore[arg-type]
 
         def change(task: Any) -> None:
             task.reconstruct.part_edits = [*task.reconstruct.part_edits, edit]
 
         self.edit(change)
         self._show_edits()
+        self._draw_points()
         self.say(f"{op} saved; re-run reconstruct to apply it")
 
     def undo(self) -> None:
@@ -363,23 +443,29 @@ class PartsPanel(Panel):
 
     # Hierarchy cut.
     def recut(self) -> None:
-        """Save the cut scale; re-colour live with the reconstruct package's re-cut when it has one."""
+        """Save the cut scale and re-colour the parts live with the reconstruct package's cut."""
         value = float(self.cut.value)
 
         def change(task: Any) -> None:
             task.reconstruct.cut_scale = value
 
         self.edit(change)
-        found = pipeline_function("reconstruct", "recut")
-        if found.fn is None:
+        labels = (
+            self.groups.labels(value, self.state.task.reconstruct.part_edits)
+            if self.groups is not None
+            else None
+        )
+        if labels is None:
             self.cut_info.content = (
-                "Saved. Live re-cut: " + html.escape(found.reason) + "; re-run reconstruct."
+                "Saved; re-run reconstruct to re-cut (no hierarchy to cut live)."
             )
             return
-        labels = np.asarray(found.fn(self.ctx.ws, value), dtype=np.int64).reshape(-1)
-        if self.points is not None and len(labels) == len(self.points.xyz):
-            self._draw_points(labels)
-            self.cut_info.content = f"{len(np.unique(labels[labels >= 0]))} part(s) at this scale"
+        self._draw_points(labels)
+        self.select([])
+        n = len(np.unique(labels[labels >= 0]))
+        self.cut_info.content = (
+            f"{n} part(s) at this scale; re-run reconstruct to make their meshes"
+        )
 
     # Scale.
     def _show_scale(self) -> None:

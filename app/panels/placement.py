@@ -8,6 +8,7 @@ placements from ``pipeline.plan``'s sampler as ghost copies.
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -16,9 +17,10 @@ import viser.transforms as vtf
 
 from pipeline.task.sections import Placement, Range
 
+from .._plan import sample_placements
 from .._scene import part_mesh, wedge
 from ..artifacts import PartInfo, colour, load_parts, load_track
-from ..jobs import pipeline_function
+from ..jobs import Job, JobStatus
 from ..state import ArtifactChange, TaskChange
 from ._base import Panel
 
@@ -44,6 +46,7 @@ class PlacementPanel(Panel):
         self.gizmo: viser.TransformControlsHandle | None = None
         self._gizmo_origin = np.zeros(3)
         self._gizmo_yaw0 = 0.0
+        self._sampler = Job("placement-sampler", listener=self._on_sampled)
         self.info = gui.add_markdown("")
         no_objects: list[str] = [NO_OBJECT]
         self.object = gui.add_dropdown("Object", no_objects, initial_value=NO_OBJECT)
@@ -246,14 +249,22 @@ class PlacementPanel(Panel):
 
     # Sampling.
     def sample(self) -> None:
-        """Draw N placements with the plan stage's sampler and show them as ghosts."""
-        found = pipeline_function("plan", "sample_placements")
-        if found.fn is None:
-            self.say(f"sampling: {found.reason}")
+        """Draw the planner's placements for the first N episodes (in the background) and show them as ghosts."""
+        ws, task, n = self.ctx.ws, self.state.task, int(self.count.value)
+
+        def work(progress: Any, cancel: threading.Event) -> dict[str, np.ndarray]:
+            return sample_placements(ws, task, n)
+
+        if not self._sampler.start(work):
+            self.say("still sampling…")
+
+    def _on_sampled(self, s: JobStatus) -> None:
+        if not self.mounted or s.state == "running":
             return
-        n = int(self.count.value)
-        samples = found.fn(self.ctx.ws, n, seed=int(self.state.task.plan.seed))
-        self.show_ghosts(samples)
+        if s.state == "failed":
+            self.say(f"sampling failed: {s.message}", error=True)
+        elif s.state == "done":
+            self.show_ghosts(s.result)
 
     def show_ghosts(self, samples: Any) -> None:
         """Ghost copies of each object at sampled starts: ``{object name: (N, 7) T_world_part}``."""

@@ -19,6 +19,7 @@ import viser
 from pipeline.geometry.poses import compose, pose
 from pipeline.task.sections import CameraSettings
 
+from .._plan import default_base
 from .._scene import part_mesh
 from ..artifacts import (
     Episode,
@@ -146,8 +147,8 @@ class RobotPanel(Panel):
 
     def load_robot(self) -> None:
         """Build the robot model in the background (menagerie meshes take a moment)."""
-        settings = self.state.task.plan.robot
-        root = self.ctx.ws.root
+        task, ws = self.state.task, self.ctx.ws
+        settings, root = task.plan.robot, ws.root
 
         def work(progress: Any, cancel: threading.Event) -> Any:
             from pipeline.plan.robots import robot_from_settings, robot_mjspec
@@ -157,7 +158,7 @@ class RobotPanel(Panel):
             spec = robot_from_settings(settings, root)
             model = robot_mjspec(spec, visual=True).compile()
             body_meshes(model)  # warm: the view builds the same meshes
-            return spec, model
+            return spec, model, default_base(ws, task)
 
         self.robot_info.content = "loading the robot model…"
         if not self._loading.start(work):
@@ -171,7 +172,7 @@ class RobotPanel(Panel):
             return
         if s.state != "done":
             return
-        spec, model = s.result
+        spec, model, self._planner_base = s.result
         with self.ctx.build_lock:
             self.scene.remove_by_name(f"{self.scene_root()}/base")
             self.base_frame = self.scene.add_frame(
@@ -192,12 +193,15 @@ class RobotPanel(Panel):
             self.show_step(int(self.step.value))
 
     def base_pose(self) -> np.ndarray:
-        """T_world_base: the plan's, task.json's, or the default (T_center_base under the objects' centre)."""
+        """T_world_base: the episode's, task.json's, the planner's default, or T_center_base under the objects."""
         if self.episode is not None and self.episode.T_world_base is not None:
             return self.episode.T_world_base
         saved = self.state.task.plan.robot.T_world_base
         if saved is not None:
             return pose(saved.wxyz, saved.xyz)
+        planner = getattr(self, "_planner_base", None)
+        if planner is not None:
+            return planner
         centre = np.zeros(3)
         track = load_track(self.ctx.ws)
         parts = load_parts(self.ctx.ws) or []

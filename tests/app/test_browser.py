@@ -219,7 +219,7 @@ def test_the_authoring_flow(setup: tuple[Any, Path, Path]) -> None:
             )
             page.get_by_text("Click a point to pick its group").wait_for()
             page.mouse.click(*screen_of(client, target))
-            page.get_by_text(re.compile(r"selected group\(s\) \[0\]")).wait_for(timeout=20_000)
+            page.get_by_text(re.compile(r"selected group\(s\) g0 ")).wait_for(timeout=20_000)
             shoot(page, "parts")
 
             # Track: scrub with the keyboard, jump to the bad segment.
@@ -321,7 +321,7 @@ def test_the_authoring_flow(setup: tuple[Any, Path, Path]) -> None:
                 lambda: "box0" in task_json(root)["plan"]["placements"], what="a saved placement"
             )
             assert task_json(root)["plan"]["placements"]["box0"]["goal_bias"] == pytest.approx(0.55)
-            if pipeline_function("plan", "sample_placements").fn is not None:
+            if pipeline_function("plan", "sample_scene").fn is not None:
                 page.get_by_role("button", name="Sample placements").click()
                 page.get_by_text(re.compile("sampled placement")).wait_for(timeout=30_000)
             shoot(page, "placement")

@@ -131,12 +131,14 @@ def test_parts_picking_and_edits(running_app: App) -> None:
     assert panel.selected == [0, 2]
     panel.new_name.value = "both"
     panel.merge_button.value = True
-    panel.pick_point(int(np.flatnonzero(groups == -1)[0]))
+    panel.pick_point(int(np.flatnonzero(groups == -1)[0]))  # table points are no group
+    assert panel.selected == [0, 2]
+    panel.pick_point(int(np.flatnonzero(groups == 1)[0]))
     panel.table_button.value = True
     edits = _task_json(running_app)["reconstruct"]["part_edits"]
     assert edits == [
-        {"op": "merge", "groups": ["0", "2"], "name": "both", "role": None},
-        {"op": "assign", "groups": ["-1"], "name": "both", "role": "table"},
+        {"op": "merge", "groups": ["g0", "g2"], "name": "both", "role": None},
+        {"op": "assign", "groups": ["g1"], "name": "both", "role": "table"},
     ]
     panel.undo_button.value = True
     assert len(_task_json(running_app)["reconstruct"]["part_edits"]) == 1
@@ -227,3 +229,46 @@ def test_cameras_are_edited_in_task_json(running_app: App) -> None:
     panel.camera.value = "camera1"
     panel.remove_camera.value = True
     assert len(_task_json(running_app)["render"]["cameras"]) == 2
+
+
+def test_sampled_placements_are_the_planners(running_app: App) -> None:
+    from app._plan import sample_placements
+
+    panel: Any = running_app.panels["placement"]
+    assert running_app.state is not None
+    panel.count.value = 4
+    panel.sample_button.value = True
+    _wait(lambda: panel._sampler.status.state in ("done", "failed"))
+    assert panel._sampler.status.state == "done", panel._sampler.status.message
+    expected = sample_placements(running_app.state.ws, running_app.state.task, 4)
+    assert set(expected) == {"box0", "box1", "box2"} and expected["box0"].shape == (4, 7)
+    ghosts = running_app.server.scene.get_handle_by_name("/placement/ghosts/box0")
+    assert ghosts is not None
+    np.testing.assert_allclose(ghosts.batched_positions, expected["box0"][:, 4:], atol=1e-5)  # type: ignore[attr-defined]
+    # Within the saved x range (offsets from the first demo frame, plus the object's extent of yaw).
+    start = load_track(running_app.state.ws).T_world_part[0, 0, 4:]  # type: ignore[union-attr]
+    rng = running_app.state.task.plan.placements["box0"]
+    dx = expected["box0"][:, 4] - start[0]
+    assert np.all((dx >= rng.x.min - 1e-9) & (dx <= rng.x.max + 1e-9))
+
+
+def test_restart_reopens_the_last_task(running_app: App, app_dirs: Any) -> None:
+    from app.server import AppConfig
+
+    from .conftest import free_port
+
+    assert running_app.state is not None
+    again = App(
+        AppConfig(
+            port=free_port(),
+            tasks_dir=app_dirs / "tasks",
+            state_dir=app_dirs / "state",
+            example_roots=(),
+        )
+    )
+    try:
+        assert again.state is not None and again.state.ws.root == running_app.state.ws.root
+        track_panel: Any = again.panels["track"]
+        assert track_panel.threshold.value == running_app.state.task.track.min_confidence
+    finally:
+        again.close()
