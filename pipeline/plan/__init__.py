@@ -6,6 +6,8 @@ Placement sampling (:mod:`.placement`), trajectory interpolation
 checks (:mod:`.episode`), the per-task problem (:mod:`.problem`) and the stage
 (:func:`run_plan`).
 
+Names are imported on first use, so ``r2r2r --help`` does not load mink.
+
 For the generate stage (stable API)::
 
     from pipeline.plan import RobotSpec, get_robot, robot_from_settings, robot_mjspec
@@ -16,43 +18,88 @@ For the generate stage (stable API)::
     # npz["T_world_eef"][:, i] is the pose of site robot.arms[i].tcp_site.
 """
 
-from .episode import ArmGoal, EpisodePlan, Rejection, plan_episode
-from .grasps import (
-    Grasp,
-    GripperGeometry,
-    antipodal_pairs,
-    gripper_geometry,
-    sample_grasps,
-    tcp_pose,
-)
-from .ik import ArmTracker, IkScene, convex_pieces
-from .interpolate import (
-    interpolate_trajectory,
-    joint_trajectory,
-    joint_values,
-    path_progress,
-    replay_trajectory,
-    resample_trajectory,
-)
-from .placement import (
-    ObjectPlacement,
-    PlacedObject,
-    ScenePlacement,
-    place,
-    sample_offset,
-    sample_scene,
-)
-from .problem import Outcome, PlanProblem
-from .robots import (
-    ArmSpec,
-    RobotSpec,
-    get_robot,
-    kinematic_model,
-    robot_from_settings,
-    robot_mjspec,
-    robot_names,
-)
-from .stage import PlanResult, run_plan
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .episode import ArmGoal, EpisodePlan, Rejection, plan_episode
+    from .grasps import (
+        Grasp,
+        GripperGeometry,
+        antipodal_pairs,
+        gripper_geometry,
+        sample_grasps,
+        tcp_pose,
+    )
+    from .ik import ArmTracker, IkScene, convex_pieces
+    from .interpolate import (
+        interpolate_trajectory,
+        joint_trajectory,
+        joint_values,
+        path_progress,
+        replay_trajectory,
+        resample_trajectory,
+    )
+    from .placement import (
+        ObjectPlacement,
+        PlacedObject,
+        ScenePlacement,
+        place,
+        sample_offset,
+        sample_scene,
+    )
+    from .problem import Outcome, PlanProblem
+    from .robots import (
+        ArmSpec,
+        RobotSpec,
+        get_robot,
+        kinematic_model,
+        robot_from_settings,
+        robot_mjspec,
+        robot_names,
+    )
+    from .stage import PlanResult, run_plan
+
+_WHERE = {
+    "ArmGoal": "episode",
+    "ArmSpec": "robots",
+    "ArmTracker": "ik",
+    "EpisodePlan": "episode",
+    "Grasp": "grasps",
+    "GripperGeometry": "grasps",
+    "IkScene": "ik",
+    "ObjectPlacement": "placement",
+    "Outcome": "problem",
+    "PlacedObject": "placement",
+    "PlanProblem": "problem",
+    "PlanResult": "stage",
+    "Rejection": "episode",
+    "RobotSpec": "robots",
+    "ScenePlacement": "placement",
+    "antipodal_pairs": "grasps",
+    "convex_pieces": "ik",
+    "get_robot": "robots",
+    "gripper_geometry": "grasps",
+    "interpolate_trajectory": "interpolate",
+    "joint_trajectory": "interpolate",
+    "joint_values": "interpolate",
+    "kinematic_model": "robots",
+    "path_progress": "interpolate",
+    "place": "placement",
+    "plan_episode": "episode",
+    "replay_trajectory": "interpolate",
+    "resample_trajectory": "interpolate",
+    "robot_from_settings": "robots",
+    "robot_mjspec": "robots",
+    "robot_names": "robots",
+    "run_plan": "stage",
+    "sample_grasps": "grasps",
+    "sample_offset": "placement",
+    "sample_scene": "placement",
+    "tcp_pose": "grasps",
+}
 
 __all__ = [
     "ArmGoal",
@@ -92,3 +139,12 @@ __all__ = [
     "sample_scene",
     "tcp_pose",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pipeline.plan' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value

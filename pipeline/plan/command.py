@@ -7,8 +7,9 @@ from pathlib import Path
 
 from ..progress import tqdm_progress
 from ..task import Workspace
-from .robots import get_robot, robot_names
-from .stage import run_plan
+
+# The built-in names, kept here so that ``r2r2r --help`` need not import MuJoCo or mink.
+ROBOTS = ("aloha", "panda", "so101")
 
 HELP = "one demo -> many episodes: placements, interpolated trajectories, grasps, IK"
 
@@ -31,11 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robot",
         default=None,
-        help=f"robot to plan for (saved as task.plan.robot.name): {', '.join(robot_names())}",
+        help=f"robot to plan for (saved as task.plan.robot.name): {', '.join(ROBOTS)}",
     )
 
 
 def run(args: argparse.Namespace) -> int:
+    from .robots import get_robot
+    from .stage import run_plan
+
     ws = Workspace.open(args.task)
     task = ws.load()
     changed = False

@@ -30,8 +30,10 @@ def test_builtins_read_joints_and_limits_from_the_model(name: str, arms: int, jo
 
 
 def test_menagerie_names_and_aliases_resolve() -> None:
+    from pipeline.plan.command import ROBOTS
+
     assert get_robot("franka_emika_panda") == get_robot("panda")
-    assert robot_names() == ["aloha", "panda", "so101"]
+    assert robot_names() == ["aloha", "panda", "so101"] == list(ROBOTS)
 
 
 def test_unknown_robot_names_the_known_ones() -> None:
