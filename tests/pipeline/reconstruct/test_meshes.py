@@ -1,0 +1,69 @@
+"""Texture baking, decimation and the OBJ + PNG that MuJoCo loads."""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+import trimesh
+
+from pipeline.reconstruct.evaluate import psnr
+from pipeline.reconstruct.meshes import (
+    View,
+    grasp_mesh,
+    render_asset,
+    render_views,
+    write_render_mesh,
+)
+
+
+def _plane():
+    m = o3d.geometry.TriangleMesh.create_box(0.2, 0.2, 0.02)
+    m = m.subdivide_midpoint(3)
+    m.translate([-0.1, -0.1, -0.02])
+    return np.asarray(m.vertices, np.float64), np.asarray(m.triangles, np.int64)
+
+
+def _camera(x: float):
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down
+    T[:3, 3] = -T[:3, :3] @ np.array([x, 0.0, 0.4])
+    return T
+
+
+def test_baked_texture_reproduces_the_photos():
+    v, f = _plane()
+    K = np.array([[300.0, 0, 80], [0, 300.0, 60], [0, 0, 1]])
+    views = []
+    for x in (-0.02, 0.0, 0.02):
+        T = _camera(x)
+        # Paint the world: stripes along x, seen through each camera.
+        rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+            o3d.core.Tensor(K), o3d.core.Tensor(T), 160, 120
+        )
+        d = rays.numpy()[..., 3:]
+        o = rays.numpy()[..., :3]
+        t = (0.0 - o[..., 2]) / d[..., 2]
+        wx = o[..., 0] + t * d[..., 0]
+        img = np.zeros((120, 160, 3), np.uint8)
+        img[..., 0] = np.where(np.sin(wx * 120) > 0, 220, 30)
+        img[..., 2] = np.where(np.sin(wx * 120) > 0, 40, 200)
+        views.append(View(img, K, T))
+    occ = o3d.t.geometry.RaycastingScene()
+    occ.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+    rv, rf, ruv, tex = render_asset(v, f, 2000, views, occ)
+    assert len(rf) <= 2000 and ruv.shape == (len(rv), 2)
+    img, mask = render_views(rv, rf, ruv, tex, K, views[1].T_cam_world, 160, 120)
+    assert mask.mean() > 0.5
+    assert psnr(img, views[1].image, mask) > 18.0
+
+
+def test_obj_png_round_trip_and_grasp_mesh(tmp_path):
+    v, f = _plane()
+    uv = (v[:, :2] + 0.1) / 0.2
+    tex = np.full((64, 64, 3), 128, np.uint8)
+    write_render_mesh(tmp_path, v, f, uv, tex)
+    assert {p.name for p in tmp_path.iterdir()} >= {"render.obj", "render.mtl", "texture.png"}
+    m = trimesh.load(tmp_path / "render.obj", force="mesh", process=False)
+    assert isinstance(m, trimesh.Trimesh) and len(m.faces) == len(f)
+    g = grasp_mesh(v, f, 300)
+    assert len(g.faces) <= 330 and g.is_winding_consistent
