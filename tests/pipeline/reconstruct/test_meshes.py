@@ -1,5 +1,8 @@
 """Texture baking, decimation and the OBJ + PNG that MuJoCo loads."""
 
+# open3d stubs reject valid numpy arguments to Tensor.
+# pyright: reportCallIssue=false, reportArgumentType=false
+
 from __future__ import annotations
 
 import numpy as np
