@@ -58,7 +58,11 @@ def _assets(ws: Workspace, which: str) -> str:
     if which == "fixture":
         run_reconstruct = None
     if run_reconstruct is not None:
-        run_reconstruct(ws)
+        from pipeline.task import read_manifest, stage_status
+
+        fixture = (read_manifest(ws, "reconstruct") or {}).get("fixture")
+        if fixture or stage_status(ws, "reconstruct") != "fresh":
+            run_reconstruct(ws)
         return "pipeline.reconstruct"
     from tests.pipeline.track.gt_assets import build_gt_assets
 

@@ -266,12 +266,12 @@ def run_track(
             "none of the reconstructed parts was found in the demo video; is it a video of the scanned scene? "
             "(check inputs/demo.mp4, or re-run reconstruct on the right scan)"
         )
-    if not found.all():
-        lost = ", ".join(
-            n for n, ok in zip(names, [bool(v) for v in found.tolist()], strict=True) if not ok
-        )
-        raise R2R2RError(
-            f"part(s) {lost} never found in the demo video; film them in view, or remove them in the reconstruct part edits"
+    unfound = [p.index for p in scene.parts if not bool(found[p.index])]
+    if unfound:
+        messages.append(
+            f"part(s) {', '.join(names[i] for i in unfound)} never found in the demo video; they are kept "
+            "where the scan saw them with confidence 0 (film them in view, or merge/remove them in the "
+            "reconstruct part edits)"
         )
     report(progress, STAGE, F, F, "smoothing")
 
@@ -282,11 +282,12 @@ def run_track(
     static = {
         p.name: (T_cam[0, p.index], p.T_world_part_scan, float(weight[p.index]))
         for p in scene.parts
-        if _is_static(T_cam[:, p.index], p.size)
+        if p.index not in unfound and _is_static(T_cam[:, p.index], p.size)
     }
     first = {
         p.name: (T_cam[0, p.index], p.T_world_part_scan, float(weight[p.index]))
         for p in scene.parts
+        if p.index not in unfound
     }
     cam: CameraEstimate = estimate_camera(
         raw.table[0] if len(raw.table) else None,
@@ -301,6 +302,8 @@ def run_track(
     if pins or bad:
         smoothed = _smooth_all(raw, scene.parts, pins, bad)
         T_cam = np.stack([s.T for s in smoothed], axis=1)
+    for i in unfound:
+        T_cam[:, i] = T_cam_world @ scene.parts[i].T_world_part_scan
 
     # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
     joints: list[tuple[PartModel, PartModel, Joint]] = []
