@@ -156,6 +156,22 @@ def shoot(page: Any, name: str) -> None:
     )
 
 
+def photo_zip(tmp: Path) -> Path:
+    """A scan as a phone would share it: three JPEGs in a folder, plus a stray text file."""
+    import zipfile
+
+    import cv2
+
+    path = tmp / "scan.zip"
+    with zipfile.ZipFile(path, "w") as zf:
+        for i in range(3):
+            ok, jpg = cv2.imencode(".jpg", np.full((32, 32, 3), 60 * i, np.uint8))
+            assert ok
+            zf.writestr(f"DCIM/img_{i}.jpg", jpg.tobytes())
+        zf.writestr("DCIM/readme.txt", "not a photo")
+    return path
+
+
 def task_json(root: Path) -> dict[str, Any]:
     return json.loads((root / "task.json").read_text())
 
@@ -202,6 +218,27 @@ def test_the_authoring_flow(setup: tuple[Any, Path, Path]) -> None:
                     page.get_by_text("No reconstruction yet").wait_for(timeout=20_000)
                 page.get_by_text(re.compile(r"reconstruct\W+missing")).wait_for(timeout=20_000)
                 page.get_by_role("tab", name="Tasks").click()
+            # New task from uploads: a zip of photos and a video, sniffed and unpacked inside the task.
+            page.get_by_text("New task from captures").click()
+            control(page, "Name").fill("uploaded")
+            control(page, "Name").press("Tab")
+            uploads = page.locator("input[type=file]")
+            uploads.nth(0).set_input_files(str(photo_zip(tmp)))
+            page.get_by_text(re.compile(r"scan: 3 photos")).wait_for(timeout=30_000)
+            uploads.nth(1).set_input_files(str(root / "inputs" / "demo.mp4"))
+            page.get_by_text(re.compile(r"demo: [0-9.]+ MB video")).wait_for(timeout=30_000)
+            page.get_by_role("button", name="Create task").click()
+            page.get_by_text("Open: uploaded").wait_for(timeout=60_000)
+            made = tmp / "tasks" / "uploaded"
+            assert sorted(p.name for p in (made / "inputs" / "scan").iterdir()) == [
+                "img_0.jpg",
+                "img_1.jpg",
+                "img_2.jpg",
+            ]
+            assert (made / "inputs" / "demo.mp4").read_bytes() == (
+                root / "inputs" / "demo.mp4"
+            ).read_bytes()
+
             choose(page, "Task", "example: fixture")
             page.get_by_role("button", name="Open").click()
             page.get_by_text("Open: fixture").wait_for(timeout=60_000)
