@@ -2,7 +2,9 @@
 
 Seeking an H.264 stream is slow (it decodes from the previous keyframe), so a
 daemon thread decodes the video front to back into a byte-capped cache;
-frames past the cap are decoded on demand by seeking.
+frames past the cap are decoded on demand by seeking. OpenCV reads the usual
+phone codecs; a video it cannot decode (AV1 with OpenCV's FFmpeg build) is
+read with PyAV instead.
 """
 
 from __future__ import annotations
@@ -48,13 +50,27 @@ class FrameCache:
         self._next = 0  # frame index the capture will return next
         self._stop = threading.Event()
         cap = cv2.VideoCapture(str(self.path))
-        if not cap.isOpened():
-            raise OSError(f"cannot open video {self.path}")
-        self.count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        self.fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
-        width = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
-        height = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        self.use_av = not cap.isOpened() or not cap.read()[0]
+        if not self.use_av:
+            self.count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            self.fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+            width = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+            height = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
         cap.release()
+        if self.use_av:
+            import av
+
+            try:
+                with av.open(str(self.path)) as container:
+                    stream = container.streams.video[0]
+                    self.count = int(stream.frames or 0)
+                    self.fps = float(stream.average_rate or 30.0)
+                    width, height = (
+                        int(stream.codec_context.width),
+                        int(stream.codec_context.height),
+                    )
+            except (av.FFmpegError, IndexError) as exc:
+                raise OSError(f"cannot open video {self.path}: {exc}") from None
         self.source_size = (width, height)
         self.scale = min(1.0, max_width / max(width, 1))
         self.size = (max(1, round(width * self.scale)), max(1, round(height * self.scale)))
@@ -81,7 +97,23 @@ class FrameCache:
                 _, old = self._frames.popitem(last=False)
                 self._bytes -= old.nbytes
 
+    def _av_frames(self):
+        import av
+
+        with av.open(str(self.path)) as container:
+            for frame in container.decode(container.streams.video[0]):
+                yield frame.to_ndarray(format="bgr24")
+
     def _read(self, index: int) -> Image | None:
+        if self.use_av:
+            # No cheap seek: decode from the start, keeping what fits the cache.
+            with self._cap_lock:
+                for i, bgr in enumerate(self._av_frames()):
+                    frame = self._resize(bgr)
+                    if i == index:
+                        return frame
+                    self._store(i, frame)
+            return None
         with self._cap_lock:
             if self._cap is None:
                 self._cap = cv2.VideoCapture(str(self.path))
@@ -93,6 +125,16 @@ class FrameCache:
         return self._resize(bgr) if ok else None
 
     def _prefetch(self) -> None:
+        if self.use_av:
+            index = 0
+            for bgr in self._av_frames():
+                if self._stop.is_set() or self._bytes >= self.budget:
+                    break
+                self._store(index, self._resize(bgr))
+                index += 1
+            if index and self.count <= 0:
+                self.count = index
+            return
         cap = cv2.VideoCapture(str(self.path))
         index = 0
         try:
