@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 HELP = "open the browser authoring app (http://127.0.0.1:8080) on a task, or pick one there"
@@ -40,6 +41,13 @@ def run(args: argparse.Namespace) -> int:
         state_dir=Path(args.state_dir).expanduser() if args.state_dir else default_state_dir(),
     )
     app = App(config, task=args.task)
+
+    def stop(signum: int, frame: object) -> None:
+        raise SystemExit(0)
+
+    # After the App is up: some stage libraries (pycolmap's glog) install their own
+    # SIGTERM handler on import, which dumps a stack trace instead of shutting down.
+    signal.signal(signal.SIGTERM, stop)
     print(f"r2r2r app: open {app.url} (Ctrl-C to stop)")
     try:
         app.wait()

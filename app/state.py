@@ -115,6 +115,9 @@ class TaskState:
         Raises:
             R2R2RError: when the change is invalid or cannot be saved; nothing changes then.
         """
+        # Take in an outside write first, so an edit here does not silently undo one made
+        # elsewhere since the last poll (only a truly simultaneous write is lost: last wins).
+        self.check_disk()
         with self.lock:
             draft = self._task.model_copy(deep=True)
             try:

@@ -74,6 +74,16 @@ def test_outside_write_is_reloaded_and_own_writes_are_not(state: TaskState) -> N
     assert seen[-1].from_disk and seen[-1].source == "disk"
 
 
+def test_an_edit_keeps_an_outside_write_made_since_the_last_poll(state: TaskState) -> None:
+    other = Workspace.open(state.ws.root)
+    task = other.load()
+    task.instruction = "theirs"
+    other.save(task)
+    state.edit(lambda t: setattr(t.generate, "episodes", 3), source="test")
+    saved = state.ws.load()
+    assert (saved.instruction, saved.generate.episodes) == ("theirs", 3)
+
+
 def test_broken_outside_write_keeps_the_last_good_task(state: TaskState) -> None:
     state.ws.task_path.write_text("{ not json")
     assert not state.check_disk()
