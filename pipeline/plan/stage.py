@@ -149,6 +149,13 @@ def run_plan(
             else:
                 rejected.append((i, outcome.reason or "unknown"))
             report(progress, STAGE, i + 1, settings.episodes, f"{len(valid)} valid")
+        if not valid:
+            common = Counter(r for _, r in rejected).most_common(1)[0][0]
+            raise R2R2RError(
+                f"none of the {settings.episodes} episodes could be planned (most often: {common}); "
+                "bring the placement ranges within the robot's reach or choose another robot; "
+                "the previous plans/ are untouched"
+            )
         rej = [{"episode": i, "reason": r} for i, r in rejected]
         write_text_atomic(tmp / "rejected.json", json.dumps(rej, indent=1) + "\n")
         _swap_in(tmp, ws.plans_dir)
