@@ -11,11 +11,14 @@ from __future__ import annotations
 import html
 import threading
 import time
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
+from pipeline.errors import R2R2RError
 from pipeline.geometry.poses import compose, pose
 from pipeline.task.sections import CameraSettings
 
@@ -44,6 +47,82 @@ def robot_choices() -> list[str]:
     found = pipeline_function("plan.robots", "robot_names")
     names = list(found.fn()) if found.fn is not None else list(BUILTIN_FALLBACK)
     return [*names, CUSTOM]
+
+
+@dataclass(frozen=True)
+class LoadedRobot:
+    """A robot ready to draw.
+
+    Attributes:
+        model: Compiled MuJoCo model with its visual geoms.
+        joint_names: qpos order of the plans' columns.
+        home: (J,) the pose shown when no episode plays.
+        T_center_base: The planner's base pose relative to the workspace centre.
+        planner_base: The planner's ``T_world_base`` for this task, when it can tell.
+        summary: One line for the panel.
+        problem: Why the planner cannot use this robot as configured ("" if it can).
+    """
+
+    model: Any
+    joint_names: tuple[str, ...]
+    home: np.ndarray
+    T_center_base: np.ndarray
+    planner_base: np.ndarray | None
+    summary: str
+    problem: str = ""
+
+
+def load_robot_model(settings: Any, root: Path, planner_base: Any) -> LoadedRobot:
+    """The robot ``task.plan.robot`` names, via ``pipeline.plan.robots``.
+
+    A custom MJCF the planner cannot use yet (no ``arms`` described) is still
+    drawn straight from the file, with the planner's complaint alongside.
+    """
+    import mujoco
+
+    from pipeline.plan.robots import robot_from_settings, robot_mjspec
+
+    from ..robot_view import body_meshes
+
+    try:
+        spec = robot_from_settings(settings, root)
+    except R2R2RError as exc:
+        if settings.mjcf is None:
+            raise
+        path = Path(settings.mjcf).expanduser()
+        path = path if path.is_absolute() else root / path
+        try:
+            model = mujoco.MjModel.from_xml_path(str(path))
+        except Exception as load_exc:
+            raise R2R2RError(f"cannot load {path}: {' '.join(str(load_exc).split())}") from None
+        names = tuple(model.joint(j).name for j in range(model.njnt) if model.jnt_type[j] in (2, 3))
+        body_meshes(model)
+        return LoadedRobot(
+            model,
+            names,
+            np.asarray(
+                [
+                    model.qpos0[
+                        model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)]
+                    ]
+                    for n in names
+                ]
+            ),
+            np.asarray(settings.T_center_base.wxyz + settings.T_center_base.xyz, np.float64),
+            None,
+            f"{path.name}: {len(names)} joints (drawn from the MJCF)",
+            str(exc),
+        )
+    model = robot_mjspec(spec, visual=True).compile()
+    body_meshes(model)  # warm: the view builds the same meshes
+    return LoadedRobot(
+        model,
+        tuple(spec.joint_names),
+        np.asarray(spec.home, np.float64),
+        np.asarray(spec.T_center_base, np.float64),
+        planner_base(),
+        f"{spec.name}: {len(spec.arms)} arm(s), {len(spec.joint_names)} joints · {spec.mjcf.name}",
+    )
 
 
 class RobotPanel(Panel):
@@ -133,6 +212,9 @@ class RobotPanel(Panel):
         choice = str(self.robot.value)
         self.mjcf.visible = choice == CUSTOM
         mjcf = str(self.mjcf.value).strip() or None
+        if choice == CUSTOM and mjcf is None:
+            self.robot_info.content = "Type the path of the robot's MJCF file."
+            return
 
         def change(task: Any) -> None:
             if choice == CUSTOM:
@@ -150,44 +232,45 @@ class RobotPanel(Panel):
         task, ws = self.state.task, self.ctx.ws
         settings, root = task.plan.robot, ws.root
 
-        def work(progress: Any, cancel: threading.Event) -> Any:
-            from pipeline.plan.robots import robot_from_settings, robot_mjspec
-
-            from ..robot_view import body_meshes
-
-            spec = robot_from_settings(settings, root)
-            model = robot_mjspec(spec, visual=True).compile()
-            body_meshes(model)  # warm: the view builds the same meshes
-            return spec, model, default_base(ws, task)
+        def work(progress: Any, cancel: threading.Event) -> LoadedRobot:
+            return load_robot_model(settings, root, lambda: default_base(ws, task))
 
         self.robot_info.content = "loading the robot model…"
         if not self._loading.start(work):
-            self.robot_info.content = "still loading the previous robot…"
+            self._reload = True  # picked up when the running load finishes
 
     def _on_model_job(self, s: JobStatus) -> None:
         if not self.mounted or s.state == "running":
+            return
+        if getattr(self, "_reload", False):
+            self._reload = False
+            threading.Thread(
+                target=self.load_robot, daemon=True
+            ).start()  # the settings changed meanwhile
             return
         if s.state == "failed":
             self.robot_info.content = f"**⚠ {html.escape(s.message)}**"
             return
         if s.state != "done":
             return
-        spec, model, self._planner_base = s.result
+        robot: LoadedRobot = s.result
+        self._planner_base = robot.planner_base
         with self.ctx.build_lock:
             self.scene.remove_by_name(f"{self.scene_root()}/base")
             self.base_frame = self.scene.add_frame(
                 f"{self.scene_root()}/base", show_axes=True, axes_length=0.1, axes_radius=0.004
             )
             self.robot_view = RobotView(
-                self.server, model, f"{self.scene_root()}/base/robot", spec.joint_names
+                self.server, robot.model, f"{self.scene_root()}/base/robot", robot.joint_names
             )
-        self.robot_joint_names = tuple(spec.joint_names)
-        self.home = np.asarray(spec.home, np.float64)
+        self.robot_joint_names = robot.joint_names
+        self.home = robot.home
+        self._T_center_base = robot.T_center_base
         self.robot_view.set_qpos(self.home)
-        self._T_center_base = np.asarray(spec.T_center_base, np.float64)
         self._place_base()
-        self.robot_info.content = html.escape(
-            f"{spec.name}: {len(spec.arms)} arm(s), {len(spec.joint_names)} joints · {spec.mjcf.name}"
+        text = html.escape(robot.summary)
+        self.robot_info.content = (
+            text if not robot.problem else f"{text}  \n**⚠ {html.escape(robot.problem)}**"
         )
         if self.episode is not None:
             self.show_step(int(self.step.value))

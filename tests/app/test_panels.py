@@ -272,3 +272,24 @@ def test_restart_reopens_the_last_task(running_app: App, app_dirs: Any) -> None:
         assert track_panel.threshold.value == running_app.state.task.track.min_confidence
     finally:
         again.close()
+
+
+def test_a_custom_mjcf_is_drawn_even_before_its_arms_are_described(running_app: App, app_dirs: Any) -> None:
+    from app.panels.robot import CUSTOM
+
+    mjcf = app_dirs / "arm.xml"
+    mjcf.write_text(
+        """<mujoco><worldbody><body name="link"><joint name="j1" type="hinge" axis="0 0 1"/>
+        <geom type="capsule" size="0.02 0.1" pos="0 0 0.1"/></body></worldbody></mujoco>"""
+    )
+    panel: Any = running_app.panels["robot"]
+    panel.robot.value = CUSTOM
+    panel.mjcf.value = str(mjcf)
+    _wait(lambda: panel._loading.status.state in ("done", "failed") and "arm.xml" in panel.robot_info.content)
+    saved = _task_json(running_app)["plan"]["robot"]
+    assert saved["mjcf"] == str(mjcf)
+    assert "1 joints (drawn from the MJCF)" in panel.robot_info.content
+    assert "arms" in panel.robot_info.content  # the planner's complaint is shown
+    assert panel.robot_view is not None and panel.robot_joint_names == ("j1",)
+    panel.robot.value = "panda"
+    _wait(lambda: "panda: 1 arm(s)" in panel.robot_info.content)
