@@ -244,9 +244,13 @@ class RobotPanel(Panel):
             return
         if getattr(self, "_reload", False):
             self._reload = False
-            threading.Thread(
-                target=self.load_robot, daemon=True
-            ).start()  # the settings changed meanwhile
+
+            def again() -> None:  # the settings changed meanwhile: load once this worker has ended
+                self._loading.join(10)
+                if self.mounted:
+                    self.load_robot()
+
+            threading.Thread(target=again, daemon=True).start()
             return
         if s.state == "failed":
             self.robot_info.content = f"**⚠ {html.escape(s.message)}**"
