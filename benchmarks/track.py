@@ -32,6 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pipeline.errors import R2R2RError  # noqa: E402
 from pipeline.geometry import as_matrix  # noqa: E402
 from pipeline.task import Workspace  # noqa: E402
 
@@ -215,6 +216,7 @@ def main() -> int:
 
     root = Path(args.root) if args.root else Path(tempfile.mkdtemp(prefix="r2r2r-bench-track-"))
     results = {}
+    failed: list[str] = []
     source = ""
     for name in args.tasks.split(","):
         ws = build_example(name, root / name, size=args.size)
@@ -222,7 +224,12 @@ def main() -> int:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            run_track(ws, use_cache=False)
+            try:
+                run_track(ws, use_cache=False)
+            except R2R2RError as exc:
+                print(f"{name:18s} FAILED: {exc}", flush=True)
+                failed.append(name)
+                continue
         res = evaluate(ws)
         res["wall_s"] = time.perf_counter() - t0
         results[name] = res
@@ -246,6 +253,9 @@ def main() -> int:
             print(
                 f"    {part:14s} rot med {v['rot_median']:.2f} p95 {v['rot_p95']:.2f} | trans med {v['trans_median_pct']:.2f}% | no pose {v['no_pose_pct']:.1f}%"
             )
+    if not results:
+        print(f"\ntrack benchmark: every task failed ({', '.join(failed)})")
+        return 1
     per_part = [v for r in results.values() for v in r["parts"].values()]
     rm = max(v["rot_median"] for v in per_part)
     rp = max(v["rot_p95"] for v in per_part)
@@ -258,6 +268,8 @@ def main() -> int:
     fps = min(r["fps"] for r in results.values())
     fps_cpu = min(r["fps_cpu"] for r in results.values())
     print(f"\ntrack benchmark ({args.size}; assets from {source}; worst part or task per figure):")
+    if failed:
+        print(f"  FAILED tasks (not in the figures): {', '.join(failed)}")
     print(f"  rotation error median  {rm:6.2f} deg   (target <= 1)")
     print(f"  rotation error p95     {rp:6.2f} deg   (target <= 3)")
     print(f"  translation median     {tm:6.2f} %     (target <= 2% of object size)")
