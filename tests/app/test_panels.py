@@ -274,7 +274,9 @@ def test_restart_reopens_the_last_task(running_app: App, app_dirs: Any) -> None:
         again.close()
 
 
-def test_a_custom_mjcf_is_drawn_even_before_its_arms_are_described(running_app: App, app_dirs: Any) -> None:
+def test_a_custom_mjcf_is_drawn_even_before_its_arms_are_described(
+    running_app: App, app_dirs: Any
+) -> None:
     from app.panels.robot import CUSTOM
 
     mjcf = app_dirs / "arm.xml"
@@ -285,7 +287,12 @@ def test_a_custom_mjcf_is_drawn_even_before_its_arms_are_described(running_app: 
     panel: Any = running_app.panels["robot"]
     panel.robot.value = CUSTOM
     panel.mjcf.value = str(mjcf)
-    _wait(lambda: panel._loading.status.state in ("done", "failed") and "arm.xml" in panel.robot_info.content)
+    _wait(
+        lambda: (
+            panel._loading.status.state in ("done", "failed")
+            and "arm.xml" in panel.robot_info.content
+        )
+    )
     saved = _task_json(running_app)["plan"]["robot"]
     assert saved["mjcf"] == str(mjcf)
     assert "1 joints (drawn from the MJCF)" in panel.robot_info.content
