@@ -11,6 +11,10 @@ two-view inliers, under the mapper's ``abs_pose_min_num_inliers=30``; 15 with a
 image or guided matching did not help without it (guided matching gets 20/20 at
 three times the matching time). The feature count falls with the image count
 so exhaustive matching stays inside the time budget.
+
+Known limit: identical textures in two places (the ``turn_faucet`` example hangs
+the same painting on two walls) can place two photos on the wrong side of the
+orbit with hundreds of consistent inliers; pycolmap's defaults do the same.
 """
 
 # open3d, cv2 and fast-simplification stubs reject valid numpy arguments.
