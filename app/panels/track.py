@@ -394,7 +394,11 @@ class TrackPanel(Panel):
     def _rebuild_plot(self) -> None:
         if self.data is None:
             return
-        import plotly.graph_objects as go
+        try:
+            import plotly.graph_objects as go
+        except ImportError:  # plotly arrives with open3d's dash today; say so rather than fail
+            self.say("install plotly to see the confidence plot (pip install plotly)")
+            return
 
         data = self.data
         fig = go.Figure()

@@ -146,6 +146,7 @@ def dismiss_toasts(page: Any) -> None:
 
 def shoot(page: Any, name: str) -> None:
     dismiss_toasts(page)
+    time.sleep(0.6)  # let the toasts fade out
     SHOTS.mkdir(parents=True, exist_ok=True)
     from PIL import Image
 
