@@ -49,6 +49,18 @@ def staged_toy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
+@pytest.fixture(scope="session")
+def generated_toy(staged_toy: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``staged_toy`` after the real generate stage too (2 episodes at 96x96)."""
+    from pipeline.generate import run_generate
+    from pipeline.task import Workspace
+
+    root = tmp_path_factory.mktemp("generated") / "pick_toy"
+    shutil.copytree(staged_toy, root)
+    run_generate(Workspace.open(root), workers=1)
+    return root
+
+
 @pytest.fixture
 def copy_task(tmp_path: Path) -> Callable[[Path], Path]:
     """Copy a task folder into this test's tmp dir, so the test may damage it."""

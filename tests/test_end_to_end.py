@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +16,10 @@ from pipeline.task import STAGES, Workspace, stage_status
 
 @pytest.mark.slow
 def test_scan_and_demo_become_a_valid_lerobot_dataset(
-    staged_toy: Path, copy_task: Callable[[Path], Path]
+    generated_toy: Path, copy_task: Callable[[Path], Path]
 ) -> None:
-    ws = Workspace.open(copy_task(staged_toy))
-    for stage in ("reconstruct", "track", "plan"):
+    ws = Workspace.open(copy_task(generated_toy))
+    for stage in ("reconstruct", "track", "plan", "generate"):
         assert stage_status(ws, stage) == "fresh", stage
 
     parts = (ws.assets_dir / "parts.json").read_text()
@@ -30,9 +30,9 @@ def test_scan_and_demo_become_a_valid_lerobot_dataset(
     plans = sorted(ws.plans_dir.glob("episode_*.npz"))
     assert plans, (ws.plans_dir / "rejected.json").read_text()
 
-    result = run_generate(ws, workers=1)
+    result = run_generate(ws, workers=1)  # fresh: nothing is redone
+    assert result.up_to_date
     assert result.episodes == min(2, len(plans))
-    assert stage_status(ws, "generate") == "fresh"
     report = validate_dataset(ws.dataset_dir)
     assert report.ok, report.table()
     assert set(STAGES) == {"reconstruct", "track", "plan", "generate"}
