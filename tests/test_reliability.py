@@ -80,7 +80,9 @@ def truncated_png(ws: Path, _: Path) -> list[str]:
 
     f = _scan(ws)[5]
     png = f.with_suffix(".png")
-    ok, buf = cv2.imencode(".png", cv2.imread(str(f)))
+    image = cv2.imread(str(f))
+    assert image is not None
+    ok, buf = cv2.imencode(".png", image)
     assert ok
     png.write_bytes(buf.tobytes()[:500])
     f.unlink()
