@@ -10,7 +10,7 @@ from ..errors import R2R2RError
 from ..progress import tqdm_progress
 
 HELP = "build a synthetic example task, run the whole pipeline on it and open the app"
-DEFAULT_TASK = "mug_coffee_maker"
+DEFAULT_TASK = "pick_toy"
 SKIP = ("demo", "app")
 
 
@@ -46,6 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f"comma-separated stages to run (default: all that exist of {','.join(_pipeline_stages())})",
     )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=10,
+        help="episodes to generate (default 10; twice as many are planned, saved in task.json)",
+    )
     parser.add_argument("--no-app", action="store_true", help="do not start the app at the end")
 
 
@@ -79,6 +85,12 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"example task '{args.task}' ({args.size}) ready in {ws.root} ({time.perf_counter() - t0:.1f} s)"
     )
+
+    if args.episodes < 1:
+        raise R2R2RError("--episodes must be at least 1")
+    task = ws.load()
+    task.plan.episodes, task.generate.episodes = 2 * args.episodes, args.episodes
+    ws.save(task)
 
     done: list[str] = []
     for name in [s for s in stages if s in wanted]:

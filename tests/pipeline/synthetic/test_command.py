@@ -12,7 +12,7 @@ def test_demo_builds_the_example_and_runs_no_stage_when_told(
 ) -> None:
     assert main(["demo", "--size", "small", "--stages", "", "--no-app"]) == 0
     out = capsys.readouterr().out
-    assert "example task 'mug_coffee_maker' (small) ready" in out
+    assert "example task 'pick_toy' (small) ready" in out
     assert "ran no stages" in out
 
 
