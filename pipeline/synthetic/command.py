@@ -11,13 +11,13 @@ from ..progress import tqdm_progress
 
 HELP = "build a synthetic example task, run the whole pipeline on it and open the app"
 DEFAULT_TASK = "pick_toy"
-SKIP = ("demo", "app")
 
 
 def _pipeline_stages() -> list[str]:
-    from ..cli import COMMANDS
+    """The workspace stages, in order (export and validate need paths; demo and app are no stages)."""
+    from ..task import STAGES
 
-    return [name for name in COMMANDS if name not in SKIP]
+    return list(STAGES)
 
 
 def _module(name: str) -> ModuleType | None:
@@ -109,6 +109,13 @@ def run(args: argparse.Namespace) -> int:
         done.append(name)
     else:
         print(f"ran {', '.join(done) if done else 'no stages'} on {ws.root}")
+    validate = _module("validate")
+    if "generate" in done and validate is not None:
+        print(f"--- r2r2r validate {ws.dataset_dir}")
+        rc = _run_stage("validate", validate, str(ws.dataset_dir))
+        if rc != 0:
+            print(f"stopped: 'r2r2r validate' exited with {rc}")
+            return rc
 
     if args.no_app:
         return 0
