@@ -1,8 +1,9 @@
 """Structure from motion with pycolmap on the CPU.
 
 SIFT features, matching (exhaustive for up to ``EXHAUSTIVE_MAX`` images, else
-sequential pairs for a video or sequential plus visual-word retrieval pairs for
-photos), incremental mapping with bundle adjustment.
+visual-word retrieval pairs plus each image's successors in capture order: on
+the 60-photo synthetic mug they cut SfM from 416 s to 110 s, all 60 registered
+at 0.015 deg median error), incremental mapping with bundle adjustment.
 
 Measured on a real 20-photo phone capture (CO3D apple, 1280 px): pycolmap's
 defaults register 13/20 because two stretches of the orbit hang on by 18 to 26
@@ -10,7 +11,7 @@ two-view inliers, under the mapper's ``abs_pose_min_num_inliers=30``; 15 with a
 0.1 inlier ratio registers 19/20 at the same accuracy. More features, a larger
 image or guided matching did not help without it (guided matching gets 20/20 at
 three times the matching time). The feature count falls with the image count
-so exhaustive matching stays inside the time budget.
+so matching stays inside the time budget.
 
 Known limit: identical textures in two places (the ``turn_faucet`` example hangs
 the same painting on two walls) can place two photos on the wrong side of the
@@ -27,6 +28,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 import pycolmap
@@ -34,7 +36,7 @@ import pycolmap
 from ..errors import R2R2RError
 from .images import ScanImages
 
-EXHAUSTIVE_MAX = 100
+EXHAUSTIVE_MAX = 40
 F64 = npt.NDArray[np.float64]
 
 
@@ -72,32 +74,34 @@ class SfmResult:
 
 
 def features_for(n_images: int) -> int:
-    """SIFT features per image: exhaustive matching costs ``n^2 * f^2``, so fewer for more images."""
-    if n_images <= 30:
-        return 4096
-    if n_images <= EXHAUSTIVE_MAX:
-        return 2048
-    return 3072
+    """SIFT features per image: matching costs ``pairs * f^2``, so fewer for more images."""
+    return 4096 if n_images <= 30 else 2048
 
 
-def _retrieval_pairs(db: pycolmap.Database, ids: list[int], k: int = 20) -> list[tuple[int, int]]:
-    """Image pairs by visual words (k-means of a descriptor sample, tf-idf cosine), top ``k`` each."""
-    from scipy.cluster.vq import kmeans2
+def _retrieval_pairs(
+    db: pycolmap.Database, ids: list[int], k: int = 20, successors: int = 5
+) -> list[tuple[int, int]]:
+    """Image pairs by visual words: the ``k`` most similar images of each, plus its successors.
 
+    Words are k-means centres (OpenCV) of a descriptor sample; images are compared
+    by the cosine of their tf-idf word histograms.
+    """
     rng = np.random.default_rng(0)
     descs = [np.asarray(db.read_descriptors(i).data, np.float32) for i in ids]
     sample = np.concatenate(
-        [d[rng.choice(len(d), min(len(d), 200), replace=False)] for d in descs if len(d)]
+        [d[rng.choice(len(d), min(len(d), 100), replace=False)] for d in descs if len(d)]
     )
-    words, _ = kmeans2(sample, 512, seed=0, minit="++", iter=10)
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(words)
-    hist = np.zeros((len(ids), len(words)))
+    n_words = int(min(256, max(8, len(sample) // 20)))
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1.0)
+    cv2.setRNGSeed(0)
+    _, _, words = cv2.kmeans(sample, n_words, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
+    w2 = np.sum(words**2, axis=1)
+    hist = np.zeros((len(ids), n_words))
     for i, d in enumerate(descs):
         if len(d):
-            _, w = tree.query(d[:: max(1, len(d) // 1000)])
-            np.add.at(hist[i], w, 1.0)
+            d = d[:: max(1, len(d) // 1000)]
+            word = np.argmin(w2[None, :] - 2.0 * d @ words.T, axis=1)
+            np.add.at(hist[i], word, 1.0)
     idf = np.log(len(ids) / (1.0 + (hist > 0).sum(0)))
     v = hist * idf
     v /= np.linalg.norm(v, axis=1, keepdims=True) + 1e-12
@@ -107,7 +111,7 @@ def _retrieval_pairs(db: pycolmap.Database, ids: list[int], k: int = 20) -> list
     for i in range(len(ids)):
         for j in np.argsort(-sim[i])[:k]:
             pairs.add((min(i, int(j)), max(i, int(j))))
-        for j in range(i + 1, min(len(ids), i + 6)):
+        for j in range(i + 1, min(len(ids), i + 1 + successors)):
             pairs.add((i, j))
     return sorted(pairs)
 
@@ -151,18 +155,13 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
     match.num_threads = -1
     if n <= EXHAUSTIVE_MAX:
         pycolmap.match_exhaustive(db_path, matching_options=match, device=pycolmap.Device.cpu)
-    elif scan.video:
-        seq = pycolmap.SequentialPairingOptions()
-        seq.overlap = 15
-        seq.quadratic_overlap = True
-        pycolmap.match_sequential(
-            db_path, matching_options=match, pairing_options=seq, device=pycolmap.Device.cpu
-        )
     else:
+        # Sequential pairs alone split a video's model; retrieval pairs close the loops.
+        order = {name: k for k, name in enumerate(scan.names)}
         with pycolmap.Database.open(db_path) as db:
             images = {im.image_id: im.name for im in db.read_all_images()}
-            ids = sorted(images)
-            pairs = _retrieval_pairs(db, ids)
+            ids = sorted(images, key=lambda i: order[images[i]])
+            pairs = _retrieval_pairs(db, ids, successors=10 if scan.video else 5)
         pair_file = work / "pairs.txt"
         pair_file.write_text("".join(f"{images[ids[a]]} {images[ids[b]]}\n" for a, b in pairs))
         imported = pycolmap.ImportedPairingOptions()
