@@ -2,8 +2,8 @@
 
 SIFT features, matching (exhaustive for up to ``EXHAUSTIVE_MAX`` images, else
 visual-word retrieval pairs plus each image's successors in capture order: on
-the 60-photo synthetic mug they cut SfM from 416 s to 110 s, all 60 registered
-at 0.015 deg median error), incremental mapping with bundle adjustment.
+the 60-photo synthetic mug about half the pairs of exhaustive matching, all 60
+registered at 0.015 deg median error), incremental mapping with bundle adjustment.
 
 Measured on a real 20-photo phone capture (CO3D apple, 1280 px): pycolmap's
 defaults register 13/20 because two stretches of the orbit hang on by 18 to 26
