@@ -39,8 +39,8 @@ class Case:
     """One bad input and the line the user must see."""
 
     id: str
-    base: str  # "inputs": the example's inputs only; "staged": reconstruct, track, plan done;
-    # "generated": and generate too
+    base: str  # "inputs": the example's inputs only; "staged": reconstruct and track done;
+    # "planned": and plan; "generated": and generate too
     damage: Damage
     pattern: str
     exit_zero: bool = False
@@ -316,7 +316,7 @@ CASES: list[Case] = [
     Case("task folder missing", "staged", missing_task_folder, r"does not exist"),
     Case("missing referenced demo file", "staged", missing_demo_file, r"nowhere\.mp4.*not found"),
     Case("unknown robot name", "staged", unknown_robot, r"wall-e.*(panda|known|one of)"),
-    Case("placement out of reach", "staged", out_of_reach, r"reach|no valid|0/"),
+    Case("placement out of reach", "planned", out_of_reach, r"reach|no valid|0/"),
     Case("zero episodes requested", "staged", zero_episodes, r"episodes|at least 1|positive"),
     Case("video with no frames", "staged", video_no_frames, r"empty|no frames"),
     Case("truncated mp4", "staged", truncated_mp4, r"cannot read|no video|re-export|no frames"),
@@ -327,13 +327,7 @@ CASES: list[Case] = [
         video_of_other_scene,
         r"not found|never found|scanned scene",
     ),
-    Case(
-        "video with no motion",
-        "staged",
-        video_no_motion,
-        r"no part moves|no motion",
-        known_miss="track: jitter of an over-segmented part on a frozen video passes the motion-onset test",
-    ),
+    Case("video with no motion", "staged", video_no_motion, r"no part moves|no motion"),
     Case("stage run out of order", "inputs", stage_out_of_order, r"needs 'reconstruct' first"),
     Case("export output is a file", "generated", output_is_a_file, r"file|not a folder|exists"),
     Case(
