@@ -4,8 +4,9 @@ The render mesh is the part's piece of the fused surface, decimated to the
 triangle budget (fast-simplification), unwrapped with xatlas and textured by
 baking the scan photos: each texel's surface point is looked up in every
 photo that sees it unoccluded (open3d ray casting), weighted by how squarely
-the photo faces it. The grasp mesh is the same surface decimated further and
-Taubin-smoothed, with consistent outward winding. Both are written in the
+the photo faces it. The grasp mesh is the closed solid that surface encloses
+(voxel fill and marching cubes, or the convex hull where the scan left it
+open), decimated and smoothed, with outward winding. Both are written in the
 part frame (origin at the part's centroid, world axes), OBJ + MTL + PNG, which
 MuJoCo loads directly.
 """
@@ -27,10 +28,14 @@ import trimesh
 import xatlas
 from PIL import Image
 from scipy import ndimage
+from skimage import measure
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 FACING_POWER = 4.0
+GRASP_VOXELS = 64  # voxels along a part's longest side for its grasp solid
+FLOOR_BAND_M = 0.015  # a part whose surface ends this close to the table rests on it
+MIN_FILL = 0.5  # a filled solid under this share of its convex hull means the surface was open
 
 
 @dataclass(frozen=True)
@@ -216,18 +221,99 @@ def render_asset(
     return v2, f2, uv2, tex
 
 
-def grasp_mesh(vertices: F64, faces: I64, triangles: int) -> trimesh.Trimesh:
-    """Coarse, smooth, consistently wound surface for grasp sampling."""
-    v, f = decimate(vertices, faces, triangles)
+def grasp_mesh(
+    vertices: F64, faces: I64, triangles: int, floor_z: float | None = None
+) -> trimesh.Trimesh:
+    """A closed, coarse solid of the part for grasp sampling and collision checks.
+
+    The fused surface of a part is open where the scan never looked (its
+    underside on the table, often a flank) and carries loose fragments, so rays
+    cast inward and point-inside tests on it are unreliable. The surface is
+    voxelised (:data:`GRASP_VOXELS` along its longest side); a part that rests
+    on the table (``floor_z``, same frame as ``vertices``) is closed by its
+    footprint; the enclosed volume is filled and marching cubes (scikit-image)
+    gives a watertight surface, decimated to ``triangles`` and smoothed. Where
+    the holes are too large to fill, the solid is the convex hull (down to the
+    table for a resting part). ``metadata["solid"]`` says which: ``"filled"`` or
+    ``"hull"``.
+    """
+    surface = _main_pieces(trimesh.Trimesh(vertices, faces, process=False))
+    resting = floor_z is not None and surface.bounds[0][2] - floor_z < FLOOR_BAND_M
+    floor = float(floor_z) if resting and floor_z is not None else None
+    filled = _filled(surface, floor)
+    if filled is None:
+        pts = np.asarray(surface.vertices)
+        if floor is not None:
+            low = pts[pts[:, 2] < pts[:, 2].min() + FLOOR_BAND_M]
+            pts = np.concatenate([pts, np.column_stack([low[:, :2], np.full(len(low), floor)])])
+        out = trimesh.convex.convex_hull(pts)
+        out.metadata["solid"] = "hull"
+        return out
+    solid, origin, pitch = filled
+    # A slightly blurred occupancy puts the level set between voxel centres, not on a staircase.
+    field = ndimage.gaussian_filter(np.pad(solid, 2).astype(np.float32), sigma=0.7)
+    v, f, _, _ = measure.marching_cubes(field, level=0.5)
+    v = (np.asarray(v, np.float64) - 2 + 0.5) * pitch + origin  # index -> voxel centre (m)
     m = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32))
+        o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(np.asarray(f, np.int32))
     )
-    m = m.filter_smooth_taubin(number_of_iterations=10)
+    # open3d's quadric decimation keeps the surface closed (fast-simplification's can pinch it).
+    m = m.simplify_quadric_decimation(triangles).filter_smooth_taubin(number_of_iterations=5)
     m.remove_degenerate_triangles()
     m.remove_unreferenced_vertices()
     out = trimesh.Trimesh(np.asarray(m.vertices), np.asarray(m.triangles), process=True)
     trimesh.repair.fix_normals(out, multibody=True)
+    out.metadata["solid"] = "filled"
     return out
+
+
+def _main_pieces(surface: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The surface without its loose fragments (pieces under 2% of the area)."""
+    pieces = surface.split(only_watertight=False)
+    if len(pieces) < 2:
+        return surface
+    areas = np.array([p.area for p in pieces])
+    return trimesh.util.concatenate(
+        [p for p, a in zip(pieces, areas, strict=True) if a >= 0.02 * areas.sum()]
+    )
+
+
+def _filled(
+    surface: trimesh.Trimesh, floor_z: float | None
+) -> tuple[npt.NDArray[np.bool_], F64, float] | None:
+    """Occupancy ``(X, Y, Z)`` of the volume the surface encloses, its grid origin and pitch (m).
+
+    None when the surface is too open for the fill to hold at least
+    :data:`MIN_FILL` of its convex hull.
+    """
+    lo, hi = surface.bounds
+    pitch = float(np.clip((hi - lo).max() / GRASP_VOXELS, 1e-3, 5e-3))
+    count = int(min(4 * surface.area / (0.5 * pitch) ** 2, 400_000))
+    pts = np.concatenate([surface.sample(max(count, 1)), surface.vertices])
+    origin = lo - 2 * pitch
+    if floor_z is not None:
+        origin[2] = min(floor_z, lo[2]) - pitch
+    idx = np.floor((pts - origin) / pitch).astype(np.int64)
+    occ = np.zeros(tuple(idx.max(0) + 3), bool)
+    occ[tuple(idx.T)] = True
+    occ = np.asarray(ndimage.binary_dilation(occ), bool)  # seal gaps between samples and pinholes
+    if floor_z is not None:
+        k0 = int((floor_z - origin[2]) / pitch)  # the table's layer
+        band = k0 + int(np.ceil((lo[2] - floor_z + FLOOR_BAND_M) / pitch))
+        footprint = np.asarray(ndimage.binary_fill_holes(occ[:, :, k0:band].any(axis=2)), bool)
+        occ[:, :, k0:band] |= footprint[:, :, None]
+    solid = np.asarray(ndimage.binary_fill_holes(occ), bool)
+    thinner = np.asarray(ndimage.binary_erosion(solid), bool)  # undo the dilation if solid remains
+    if thinner.sum() >= 0.5 * solid.sum():
+        solid = thinner
+    labels, n = ndimage.label(solid)
+    if n > 1:
+        sizes = np.bincount(labels.ravel())[1:]
+        solid = np.isin(labels, 1 + np.flatnonzero(sizes >= 0.1 * sizes.max()))
+    hull = trimesh.convex.convex_hull(pts)
+    if solid.sum() * pitch**3 < MIN_FILL * hull.volume:
+        return None
+    return solid, origin, pitch
 
 
 def render_views(

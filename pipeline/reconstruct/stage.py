@@ -216,7 +216,7 @@ def _build(
         rv, rf, ruv, tex = render_asset(v, f, settings.render_triangles, views, occluders)
         folder = out / "parts" / str(pid)
         write_render_mesh(folder, rv - centre, rf, ruv, tex)
-        g = grasp_mesh(v - centre, f, settings.grasp_triangles)
+        g = grasp_mesh(v - centre, f, settings.grasp_triangles, floor_z=-float(centre[2]))
         g.export(folder / "grasp.obj")
         parts_doc.append(
             {
@@ -230,6 +230,7 @@ def _build(
                 "render_mesh": f"parts/{pid}/render.obj",
                 "texture": f"parts/{pid}/texture.png",
                 "grasp_mesh": f"parts/{pid}/grasp.obj",
+                "grasp_solid": str(g.metadata.get("solid", "filled")),
                 "_object": int(np.bincount(h.leaf_object[list(d.leaves)]).argmax()),
                 "_size": len(d.leaves),
             }

@@ -70,3 +70,44 @@ def test_obj_png_round_trip_and_grasp_mesh(tmp_path):
     assert isinstance(m, trimesh.Trimesh) and len(m.faces) == len(f)
     g = grasp_mesh(v, f, 300)
     assert len(g.faces) <= 330 and g.is_winding_consistent
+
+
+def _open_box(size=(0.06, 0.05, 0.12), drop=("bottom",)):
+    """A scanned box's surface: a subdivided box without the faces in ``drop`` (never seen)."""
+    box = trimesh.creation.box(extents=size).subdivide().subdivide()
+    box.apply_translation([0.0, 0.0, size[2] / 2])  # resting on z = 0
+    n = box.face_normals
+    keep = np.ones(len(box.faces), bool)
+    if "bottom" in drop:
+        keep &= n[:, 2] > -0.9
+    if "flank" in drop:
+        keep &= n[:, 0] < 0.9
+    return np.asarray(box.vertices), np.asarray(box.faces[keep])
+
+
+def test_grasp_mesh_closes_a_surface_open_at_the_table():
+    v, f = _open_box()
+    g = grasp_mesh(v, f, 2000, floor_z=0.0)
+    assert g.metadata["solid"] == "filled"
+    assert g.is_watertight and g.volume > 0
+    assert abs(g.volume - 0.06 * 0.05 * 0.12) < 0.15 * 0.06 * 0.05 * 0.12
+    assert np.allclose(g.bounds, [[-0.03, -0.025, 0.0], [0.03, 0.025, 0.12]], atol=0.004)
+    # Rays cast inward from the side hit the opposite side 6 cm away, as the sampler needs.
+    hits, _, _ = g.ray.intersects_location([[-0.0305, 0.0, 0.06]], [[1.0, 0.0, 0.0]])
+    assert np.isclose(hits[:, 0].max(), 0.03, atol=0.004)
+
+
+def test_grasp_mesh_of_a_surface_with_a_missing_flank_is_its_hull_down_to_the_table():
+    v, f = _open_box(drop=("bottom", "flank"))
+    g = grasp_mesh(v, f, 2000, floor_z=0.0)
+    assert g.metadata["solid"] == "hull"
+    assert g.is_watertight and g.is_convex
+    assert g.bounds[0][2] == 0.0 and abs(g.volume - 0.06 * 0.05 * 0.12) < 0.1 * 0.06 * 0.05 * 0.12
+
+
+def test_grasp_mesh_of_a_floating_closed_part_is_filled_without_a_floor():
+    v, f = _open_box(drop=())
+    v = v + [0.0, 0.0, 0.2]  # a handle high above the table
+    g = grasp_mesh(v, f, 2000, floor_z=0.0)
+    assert g.metadata["solid"] == "filled" and g.is_watertight
+    assert g.bounds[0][2] > 0.19
