@@ -34,7 +34,7 @@ class PartModel:
         extent: ``(3,)`` bounding-box size in metres.
         points: ``(M, 3)`` feature points in the part frame, metres.
         descriptors: ``(M, 128)`` SIFT descriptors of ``points``.
-        mesh_path: The render mesh (part frame), or None.
+        mesh_path: The closed grasp mesh (part frame; else the render mesh), or None.
     """
 
     index: int
@@ -115,7 +115,9 @@ def load_scene(assets: Path) -> SceneModel:
         T = as_matrix(np.asarray(p["T_world_part"], dtype=np.float64))
         sel = label == int(p["id"])
         pts = transform_points(invert(np.asarray(p["T_world_part"], dtype=np.float64)), xyz[sel])
-        mesh = p.get("render_mesh")
+        # The grasp mesh is closed (reconstruct fills the scan's holes); rays cast onto the
+        # open render surface would anchor points on the far wall where the near one is missing.
+        mesh = p.get("grasp_mesh") or p.get("render_mesh")
         mesh_path = (assets / mesh) if mesh else None
         parent = p.get("parent")
         parts.append(

@@ -26,7 +26,7 @@ from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-5"
+RAW_VERSION = "track-raw-5+table"
 CALIBRATION_FRAMES = 8
 
 
@@ -164,7 +164,7 @@ def raw_pass(
     samples = _sample_frames(info, CALIBRATION_FRAMES)
     cal = calibrate(samples, scene, K, fit_focal=fit_focal)
     K = cal.K
-    tracker = Tracker(scene, K, settings)
+    tracker = Tracker(scene, K, settings, T_cam_world=cal.table)
     detector = HandDetector(max_hands=max_hands)
     P = len(scene.parts)
     Ts: list[F64] = []

@@ -6,7 +6,9 @@ checked) and the pose is re-solved by PnP with the constant-velocity
 prediction as prior, so points the hand covers or drags along fall out as
 outliers. Every few frames, and whenever a part is lost or thin on points,
 SIFT features are re-matched to the scan's 3D points (:mod:`.initialise`):
-that re-anchors the track (no drift) and re-detects lost parts.
+that re-anchors the track (no drift) and re-detects lost parts. When the
+table is known, a pose that sinks a part into it is physically impossible and
+counts as a loss, so a drifting track ends instead of going on under the table.
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ SKIP_SKIN = True
 SKIN_LO = np.array([0, 140, 90], np.uint8)  # YCrCb
 SKIN_HI = np.array([255, 175, 125], np.uint8)
 SIFT_CONTRAST = 0.02
+BELOW_TABLE_M = (
+    0.01  # a pose putting a part deeper than this (or 10% of its size) into the table is false
+)
 
 
 @dataclass(frozen=True)
@@ -99,9 +104,23 @@ class TrackerSettings:
 class Tracker:
     """Tracks every part of a scene through the frames of one static-camera video."""
 
-    def __init__(self, scene: SceneModel, K: F64, settings: TrackerSettings | None = None) -> None:
+    def __init__(
+        self,
+        scene: SceneModel,
+        K: F64,
+        settings: TrackerSettings | None = None,
+        T_cam_world: F64 | None = None,
+    ) -> None:
+        """Args:
+        scene: The parts to track.
+        K: ``(3, 3)`` demo camera intrinsics.
+        settings: Tracker knobs.
+        T_cam_world: ``(4, 4)`` the table (world) frame in the camera, when known: poses
+            below the table are then rejected.
+        """
         self.scene = scene
         self.K = K
+        self.T_world_cam = None if T_cam_world is None else np.linalg.inv(T_cam_world)
         self.settings = settings or TrackerSettings()
         self.matcher = Matcher(scene, table=False)
         self.part_matchers = {p.index: Matcher(scene, [p.index], table=False) for p in scene.parts}
@@ -111,6 +130,14 @@ class Tracker:
         self.sift_roi = cv2.SIFT.create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
         self.tracks = {p.index: _Track() for p in scene.parts}
         self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in scene.parts}
+        self._hull = {
+            p.index: (
+                s.vertices[:: max(1, len(s.vertices) // 500)]
+                if (s := self.surfaces[p.index]) is not None
+                else p.points.astype(np.float64)
+            )
+            for p in scene.parts
+        }
         self._gray: npt.NDArray[np.uint8] | None = None
         self._bgr: npt.NDArray[np.uint8] | None = None
         self._prev_gray: npt.NDArray[np.uint8] | None = None
@@ -290,6 +317,14 @@ class Tracker:
         longest = min(self.tracks[i].lost for i in lost) if lost else 0
         return self.settings.redetect_every * min(8, 2 ** max(0, longest // 10))
 
+    def _below_table(self, i: int, T_cam_part: F64) -> bool:
+        """Whether ``T_cam_part`` sinks part ``i`` into the table (never when the table is unknown)."""
+        if self.T_world_cam is None or len(self._hull[i]) == 0:
+            return False
+        M = self.T_world_cam @ T_cam_part
+        z = self._hull[i] @ M[2, :3] + M[2, 3]
+        return bool(z.min() < -max(BELOW_TABLE_M, 0.1 * self.scene.parts[i].size))
+
     def step(
         self, gray: npt.NDArray[np.uint8], bgr: npt.NDArray[np.uint8] | None = None
     ) -> dict[int, Observation]:
@@ -322,6 +357,9 @@ class Tracker:
                 self._since_anchor = 0
         for i, t in self.tracks.items():
             o = obs.get(i)
+            if o is not None and o.T_cam_part is not None and self._below_table(i, o.T_cam_part):
+                o = None
+                t.points, t.xy = t.points[:0], t.xy[:0]  # they drifted with the false pose
             if o is not None and o.T_cam_part is not None:
                 t.T_prev, t.T, t.lost = t.T, o.T_cam_part, 0
             else:
