@@ -19,12 +19,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 F64 = npt.NDArray[np.float64]
 
 THUMB_TIP = 4
 INDEX_TIP = 8
 TIPS = (THUMB_TIP, INDEX_TIP)
+STILL_WINDOW = 9  # frames of the median filter that tells jitter from motion
 
 
 @dataclass(frozen=True)
@@ -229,15 +231,18 @@ def motion_profile(T_world_part: F64, size: float) -> F64:
 def onset_and_stop(T_world_part: F64, size: float, step: float = 0.0005) -> tuple[int, int] | None:
     """Frames where the part starts moving and where it comes to rest, or None when it never moves.
 
-    The part is moving once it is more than 10% of its largest excursion away from its first
-    pose; the onset is walked back for as long as the distance keeps shrinking by more than
-    ``step`` metres a frame, so tracking jitter before the motion does not pull the onset
-    early. The stop is found the same way from the final pose.
+    It moves at all when its excursion, median-filtered over :data:`STILL_WINDOW` frames
+    (tracking jitter on a still part flickers from frame to frame, motion persists), exceeds
+    the larger of 1.5 cm and 8% of its size. The part is moving once it is more than 10% of its
+    largest excursion away from its first pose; the onset is walked back for as long as the
+    distance keeps shrinking by more than ``step`` metres a frame, so tracking jitter before
+    the motion does not pull the onset early. The stop is found the same way from the final pose.
     """
     start = motion_profile(T_world_part, size)
     end = motion_profile(T_world_part[::-1], size)
-    span = float(start.max())
-    if span < max(0.01, 0.05 * size):
+    window = min(STILL_WINDOW, len(start) // 2 * 2 + 1)
+    span = float(ndimage.median_filter(start, size=window, mode="nearest").max())
+    if span < max(0.015, 0.08 * size):
         return None
 
     def walk_back(d: F64) -> int:
