@@ -153,8 +153,14 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         raise R2R2RError("reconstruction cancelled")
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = -1
+    # Seeded RANSAC everywhere: the same scan gives the same model run after run.
+    pycolmap.set_random_seed(0)
+    verify = pycolmap.TwoViewGeometryOptions()
+    verify.ransac.random_seed = 0
     if n <= EXHAUSTIVE_MAX:
-        pycolmap.match_exhaustive(db_path, matching_options=match, device=pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(
+            db_path, matching_options=match, verification_options=verify, device=pycolmap.Device.cpu
+        )
     else:
         # Sequential pairs alone split a video's model; retrieval pairs close the loops.
         order = {name: k for k, name in enumerate(scan.names)}
@@ -167,7 +173,11 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         imported = pycolmap.ImportedPairingOptions()
         imported.match_list_path = str(pair_file)
         pycolmap.match_image_pairs(
-            db_path, matching_options=match, pairing_options=imported, device=pycolmap.Device.cpu
+            db_path,
+            matching_options=match,
+            pairing_options=imported,
+            verification_options=verify,
+            device=pycolmap.Device.cpu,
         )
     if cancel is not None and cancel.is_set():
         raise R2R2RError("reconstruction cancelled")

@@ -94,6 +94,7 @@ def find_table(xyz: F64, T_cam_sfm: F64) -> TableFrame:
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
     rest = np.arange(len(xyz))
     best: tuple[int, F64] | None = None
+    o3d.utility.random.seed(0)  # the same points give the same table
     for _ in range(4):
         if len(rest) < 30:
             break
