@@ -19,12 +19,10 @@ from collections.abc import Callable  # noqa: E402
 
 import pytest  # noqa: E402
 
-from pipeline.errors import R2R2RError  # noqa: E402
-
 
 @pytest.fixture(scope="session")
 def staged_toy(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The small ``pick_toy`` example after the real reconstruct and track stages, and plan tried.
+    """The small ``pick_toy`` example after the real reconstruct, track and plan stages.
 
     Built once per test session in a temporary folder (never from a cache of an
     older code version). Tests that change it must copy it first (``copy_task``).
@@ -47,25 +45,13 @@ def staged_toy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ws.save(task)
     run_reconstruct(ws)
     run_track(ws, use_cache=False)
-    try:
-        run_plan(ws)
-    except R2R2RError as exc:
-        # Known open bug (see the README's status): recorded, and every test that needs the
-        # plans reports it as an expected failure through ``planned_toy``.
-        _PLAN_ERRORS[root] = str(exc)
+    run_plan(ws)
     return root
-
-
-_PLAN_ERRORS: dict[Path, str] = {}
 
 
 @pytest.fixture(scope="session")
 def planned_toy(staged_toy: Path) -> Path:
-    """``staged_toy`` whose plan stage succeeded; an expected failure naming the error if not."""
-    if staged_toy in _PLAN_ERRORS:
-        pytest.xfail(
-            f"known bug: the plan stage fails on the reconstructed pick_toy: {_PLAN_ERRORS[staged_toy]}"
-        )
+    """``staged_toy`` (its plans included), named for the tests that read the plans."""
     return staged_toy
 
 

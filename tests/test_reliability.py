@@ -332,7 +332,6 @@ CASES: list[Case] = [
         "staged",
         video_no_motion,
         r"no part moves|no motion",
-        known_miss="track: on some reconstructions of the toy, jitter of a part on a frozen video passes the motion-onset test",
     ),
     Case("stage run out of order", "inputs", stage_out_of_order, r"needs 'reconstruct' first"),
     Case("export output is a file", "generated", output_is_a_file, r"file|not a folder|exists"),
