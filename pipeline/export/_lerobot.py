@@ -19,6 +19,7 @@ os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
 warnings.filterwarnings("ignore", message="Cannot (enable|disable) progress bars")
 
 if TYPE_CHECKING:
+    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 
@@ -30,6 +31,22 @@ def lerobot_dataset_class() -> type[LeRobotDataset]:
     av.logging.set_libav_level(av.logging.ERROR)  # lerobot restores the printing callback
     logging.getLogger("libav").setLevel(logging.ERROR)
     return LeRobotDataset
+
+
+def rgb_encoder(codec: str) -> RGBEncoderConfig:
+    """LeRobot's encoder settings for the dataset's camera videos.
+
+    ``"h264"`` (libx264, ``veryfast``, CRF 23) encodes about 3x faster than SVT-AV1 at
+    224x224 on a CPU, which is what generation on a laptop is bound by; ``"av1"`` is
+    LeRobot's own default (smaller files). Both keep LeRobot's 2-frame GOP for random access.
+    """
+    from lerobot.configs.video import RGBEncoderConfig
+
+    if codec == "h264":
+        return RGBEncoderConfig(vcodec="h264", preset="veryfast", crf=23, g=2)
+    if codec == "av1":
+        return RGBEncoderConfig()
+    raise ValueError(f"unknown video codec {codec!r}; use 'h264' or 'av1'")
 
 
 def repo_id_for(name: str) -> str:

@@ -75,6 +75,7 @@ class DatasetRecord(_Model):
     action: Literal["joint", "eef_absolute", "eef_delta"]
     action_names: list[str]
     kinematics: dict[str, Any] | None = None
+    video_codec: Literal["h264", "av1"] = "av1"  # datasets written before the option had AV1
 
 
 class Checkpoint(_Model):

@@ -16,6 +16,8 @@ from .kinematics import RobotKinematics
 
 ActionSpace = Literal["joint", "eef_absolute", "eef_delta"]
 ACTION_SPACES: tuple[ActionSpace, ...] = ("joint", "eef_absolute", "eef_delta")
+VideoCodec = Literal["h264", "av1"]
+VIDEO_CODECS: tuple[VideoCodec, ...] = ("h264", "av1")
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,8 @@ class DatasetSpec:
             empty guesses them by name (``finger``, ``gripper``, ...).
         part_ids: Part ids in ``T_world_part`` order; empty takes the first episode's.
         use_videos: Store images as video (LeRobot's default) rather than PNG frames.
+        video_codec: ``"h264"`` (fast to encode on a CPU, the default) or ``"av1"``
+            (LeRobot's default, smaller files); see ``pipeline.export._lerobot.rgb_encoder``.
     """
 
     fps: float
@@ -57,10 +61,13 @@ class DatasetSpec:
     gripper_joints: tuple[str, ...] = ()
     part_ids: tuple[str, ...] = ()
     use_videos: bool = True
+    video_codec: VideoCodec = "h264"
 
     def __post_init__(self) -> None:
         if self.action not in ACTION_SPACES:
             raise ValueError(f"action must be one of {ACTION_SPACES}, not {self.action!r}")
+        if self.video_codec not in VIDEO_CODECS:
+            raise ValueError(f"video_codec must be one of {VIDEO_CODECS}, not {self.video_codec!r}")
         if self.fps <= 0 or self.height <= 0 or self.width <= 0 or self.n_eef <= 0:
             raise ValueError("fps, height, width and n_eef must be positive")
         if not self.cameras or not self.joint_names:

@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import R2R2RError
 from ..task import Workspace
 from . import _sidecar as sc
-from ._lerobot import lerobot_dataset_class, repo_id_for
+from ._lerobot import lerobot_dataset_class, repo_id_for, rgb_encoder
 from .action import (
     action_names,
     compute_actions,
@@ -142,6 +142,7 @@ def _record_for(spec: DatasetSpec) -> sc.DatasetRecord:
         action=spec.action,
         action_names=action_names(spec),
         kinematics=None if spec.kinematics is None else spec.kinematics.to_json(),
+        video_codec=spec.video_codec,
     )
 
 
@@ -155,6 +156,7 @@ _SCHEMA_FIELDS = (
     "n_eef",
     "action",
     "action_names",
+    "video_codec",
 )
 
 
@@ -310,7 +312,11 @@ class DatasetWriter:
         if self._ds is not None:
             return self._ds
         cls = lerobot_dataset_class()
-        kwargs: dict[str, Any] = {"streaming_encoding": True, "encoder_queue_maxsize": 1 << 20}
+        kwargs: dict[str, Any] = {
+            "streaming_encoding": True,
+            "encoder_queue_maxsize": 1 << 20,
+            "rgb_encoder": rgb_encoder(self.spec.video_codec),
+        }
         repo_id = repo_id_for(self.ws.root.name)
         if not self._created:
             self.root.parent.mkdir(parents=True, exist_ok=True)

@@ -121,6 +121,7 @@ def dataset_spec(ws: Workspace, sample: Trajectory, config: RendererConfig) -> D
         ),
         gripper_joints=robot.gripper_joints,
         part_ids=sample.part_ids,
+        video_codec=task.generate.video_codec,
     )
 
 

@@ -15,6 +15,9 @@ class GenerateSettings(StrictModel):
     ``checkpoint_every``: episodes between crash-safe commits of the dataset. 1 (the
     default) means a killed run loses no finished episode; larger values write faster
     and a killed run redoes at most that many minus one.
+
+    ``video_codec``: the camera videos' codec: ``"h264"`` (the default: about 3x faster to
+    encode on a CPU) or ``"av1"`` (LeRobot's default, smaller files).
     """
 
     episodes: Annotated[int, Field(ge=1, le=1_000_000)] = 100
@@ -23,3 +26,4 @@ class GenerateSettings(StrictModel):
     action: Literal["joint", "eef_absolute", "eef_delta"] = "joint"
     physics_check: bool = False
     checkpoint_every: Annotated[int, Field(ge=1, le=10_000)] = 1
+    video_codec: Literal["h264", "av1"] = "h264"

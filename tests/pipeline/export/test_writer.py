@@ -131,6 +131,23 @@ def test_resume_with_another_schema_is_a_user_error(
         DatasetWriter.open(ws, replace(spec, action="eef_delta"), resume=True)
 
 
+@pytest.mark.parametrize(("codec", "stored"), [("h264", "h264"), ("av1", "av1")])
+def test_camera_videos_use_the_chosen_codec_and_decode(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode], codec: str, stored: str
+) -> None:
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, replace(spec, video_codec=codec), resume=False) as w:  # type: ignore[arg-type]
+        w.write_episode(episodes[0])
+    ds = open_dataset(ws.dataset_dir)
+    key = f"observation.images.{spec.cameras[0]}"
+    assert ds.meta.features[key]["info"]["video.codec"] == stored
+    frame = np.asarray(item(ds, 5)[key]).transpose(1, 2, 0) * 255.0
+    assert np.abs(frame - episodes[0].images[spec.cameras[0]][5]).mean() < 6.0  # lossy, close
+    with pytest.raises(R2R2RError, match="video_codec"):
+        other = "av1" if codec == "h264" else "h264"
+        DatasetWriter.open(ws, replace(spec, video_codec=other), resume=True)  # type: ignore[arg-type]
+
+
 def test_eef_action_dataset(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:

@@ -107,7 +107,7 @@ def test_grasp_mesh_of_a_surface_with_a_missing_flank_is_its_hull_down_to_the_ta
 
 def test_grasp_mesh_of_a_floating_closed_part_is_filled_without_a_floor():
     v, f = _open_box(drop=())
-    v = v + [0.0, 0.0, 0.2]  # a handle high above the table
+    v = v + np.array([0.0, 0.0, 0.2])  # a handle high above the table
     g = grasp_mesh(v, f, 2000, floor_z=0.0)
     assert g.metadata["solid"] == "filled" and g.is_watertight
     assert g.bounds[0][2] > 0.19
