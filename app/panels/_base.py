@@ -29,6 +29,36 @@ STATUS_BADGE = {
 }
 
 
+def guarded(
+    fn: Callable[[Any], object],
+    *,
+    skip: Callable[[], bool],
+    say: Callable[..., None],
+) -> Callable[[Any], None]:
+    """Wrap a widget callback so that a failure shows in the GUI instead of vanishing.
+
+    Args:
+        fn: The callback (takes viser's event).
+        skip: True when the call must be ignored (a programmatic update, no task open).
+        say: Shows a one-line message, ``say(text, error=True)``.
+
+    An :class:`R2R2RError` shows its one line; any other error also prints its traceback.
+    """
+
+    def wrapped(event: Any) -> None:
+        if skip():
+            return
+        try:
+            fn(event)
+        except R2R2RError as exc:
+            say(str(exc), error=True)
+        except Exception as exc:
+            traceback.print_exc()
+            say(f"{type(exc).__name__}: {exc}", error=True)
+
+    return wrapped
+
+
 class Views:
     """Which panel's 3D content is shown: one scene root per panel, one dropdown to pick."""
 
@@ -232,19 +262,9 @@ class Panel:
 
     def user(self, fn: Callable[[Any], object]) -> Callable[[Any], None]:
         """Wrap a widget callback: skip programmatic updates, show errors in the panel."""
-
-        def wrapped(event: Any) -> None:
-            if self._ctx is None or self.state.is_programmatic():
-                return
-            try:
-                fn(event)
-            except R2R2RError as exc:
-                self.say(str(exc), error=True)
-            except Exception as exc:
-                traceback.print_exc()
-                self.say(f"{type(exc).__name__}: {exc}", error=True)
-
-        return wrapped
+        return guarded(
+            fn, skip=lambda: self._ctx is None or self.state.is_programmatic(), say=self.say
+        )
 
     def changed(self, key: str, value: Any) -> bool:
         """Whether ``value`` differs from the one last seen under ``key`` (and remember it)."""

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import html
 import threading
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ from pipeline.errors import R2R2RError
 from ..catalog import RecentTasks, TaskEntry, find_examples
 from ..jobs import Job, JobStatus, pipeline_function
 from ..uploads import ScanUpload, UploadLimits, check_scan, check_video, create_task_from_uploads
+from ._base import guarded
 
 if TYPE_CHECKING:
     from ..server import App
@@ -100,19 +100,13 @@ class TaskPicker:
 
     # Plumbing.
     def _guard(self, fn: Callable[[Any], object]) -> Callable[[Any], None]:
-        def wrapped(event: Any) -> None:
-            state = self.app.state
-            if state is not None and state.is_programmatic():
-                return
-            try:
-                fn(event)
-            except R2R2RError as exc:
-                self.say(str(exc), error=True)
-            except Exception as exc:
-                traceback.print_exc()
-                self.say(f"{type(exc).__name__}: {exc}", error=True)
+        """Panel-style guard; runs with no task open too (this tab opens one)."""
 
-        return wrapped
+        def skip() -> bool:
+            state = self.app.state
+            return state is not None and state.is_programmatic()
+
+        return guarded(fn, skip=skip, say=self.say)
 
     def say(self, text: str, *, error: bool = False) -> None:
         line = html.escape(" ".join(text.split()))
