@@ -40,80 +40,35 @@ class ProceduralTexture:
     repeat: float = 2.0
 
 
+def _speckled(
+    name: str, rgb1: RGB, rgb2: RGB, markrgb: RGB, random: float, repeat: float = 2.0
+) -> ProceduralTexture:
+    """A flat colour with a fraction ``random`` of pixels speckled ``markrgb`` (wood, laminate)."""
+    return ProceduralTexture(name, "flat", rgb1, rgb2, "random", markrgb, random, repeat)
+
+
+def _lightbox(name: str, rgb1: RGB, rgb2: RGB) -> ProceduralTexture:
+    """A soft two-colour gradient, as a photo lightbox's backdrop."""
+    return ProceduralTexture(name, "gradient", rgb1, rgb2, repeat=0.5)
+
+
 TABLE_TEXTURES: tuple[ProceduralTexture, ...] = (
-    ProceduralTexture(
-        "table_wood_light",
-        "flat",
-        (0.62, 0.48, 0.33),
-        (0.55, 0.41, 0.27),
-        "random",
-        (0.50, 0.37, 0.24),
-        0.25,
-    ),
-    ProceduralTexture(
-        "table_wood_dark",
-        "flat",
-        (0.36, 0.24, 0.15),
-        (0.30, 0.20, 0.12),
-        "random",
-        (0.27, 0.17, 0.10),
-        0.25,
-    ),
-    ProceduralTexture(
-        "table_grey",
-        "flat",
-        (0.55, 0.55, 0.56),
-        (0.5, 0.5, 0.5),
-        "random",
-        (0.48, 0.48, 0.49),
-        0.15,
-    ),
-    ProceduralTexture(
-        "table_white",
-        "flat",
-        (0.85, 0.85, 0.83),
-        (0.8, 0.8, 0.8),
-        "random",
-        (0.78, 0.78, 0.76),
-        0.1,
-    ),
+    _speckled("table_wood_light", (0.62, 0.48, 0.33), (0.55, 0.41, 0.27), (0.50, 0.37, 0.24), 0.25),
+    _speckled("table_wood_dark", (0.36, 0.24, 0.15), (0.30, 0.20, 0.12), (0.27, 0.17, 0.10), 0.25),
+    _speckled("table_grey", (0.55, 0.55, 0.56), (0.5, 0.5, 0.5), (0.48, 0.48, 0.49), 0.15),
+    _speckled("table_white", (0.85, 0.85, 0.83), (0.8, 0.8, 0.8), (0.78, 0.78, 0.76), 0.1),
     ProceduralTexture(
         "table_checker", "checker", (0.50, 0.50, 0.52), (0.42, 0.42, 0.44), repeat=4.0
     ),
-    ProceduralTexture(
-        "table_black",
-        "flat",
-        (0.12, 0.12, 0.13),
-        (0.1, 0.1, 0.1),
-        "random",
-        (0.18, 0.18, 0.19),
-        0.1,
-    ),
+    _speckled("table_black", (0.12, 0.12, 0.13), (0.1, 0.1, 0.1), (0.18, 0.18, 0.19), 0.1),
 )
 
 BACKGROUND_TEXTURES: tuple[ProceduralTexture, ...] = (
-    ProceduralTexture(
-        "bg_lightbox_white", "gradient", (0.92, 0.92, 0.92), (0.72, 0.72, 0.74), repeat=0.5
-    ),
-    ProceduralTexture(
-        "bg_lightbox_warm", "gradient", (0.93, 0.89, 0.82), (0.70, 0.66, 0.60), repeat=0.5
-    ),
-    ProceduralTexture(
-        "bg_lightbox_cool", "gradient", (0.84, 0.89, 0.94), (0.60, 0.65, 0.72), repeat=0.5
-    ),
-    ProceduralTexture(
-        "bg_grey",
-        "flat",
-        (0.55, 0.56, 0.57),
-        (0.5, 0.5, 0.5),
-        "random",
-        (0.5, 0.5, 0.52),
-        0.05,
-        1.0,
-    ),
-    ProceduralTexture(
-        "bg_studio_dark", "gradient", (0.35, 0.35, 0.37), (0.18, 0.18, 0.20), repeat=0.5
-    ),
+    _lightbox("bg_lightbox_white", (0.92, 0.92, 0.92), (0.72, 0.72, 0.74)),
+    _lightbox("bg_lightbox_warm", (0.93, 0.89, 0.82), (0.70, 0.66, 0.60)),
+    _lightbox("bg_lightbox_cool", (0.84, 0.89, 0.94), (0.60, 0.65, 0.72)),
+    _speckled("bg_grey", (0.55, 0.56, 0.57), (0.5, 0.5, 0.5), (0.5, 0.5, 0.52), 0.05, 1.0),
+    _lightbox("bg_studio_dark", (0.35, 0.35, 0.37), (0.18, 0.18, 0.20)),
 )
 
 _BUILTIN = {
