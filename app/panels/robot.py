@@ -11,6 +11,7 @@ from __future__ import annotations
 import html
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -317,28 +318,52 @@ class RobotPanel(Panel):
             self.base_gizmo = None
         if not self.move_base.value:
             return
-        T = self.base_pose()
-        self.base_gizmo = self.scene.add_transform_controls(
-            f"{self.scene_root()}/base_gizmo",
-            scale=0.25,
+
+        def save(T_world_base: np.ndarray) -> None:
+            value = pose_model(T_world_base[:4], T_world_base[4:])
+
+            def change(task: Any) -> None:
+                task.plan.robot.T_world_base = value
+
+            self.edit(change)
+
+        self.base_gizmo = self._add_gizmo(
+            "base_gizmo", 0.25, self.base_pose(), follower=lambda: self.base_frame, on_end=save
+        )
+
+    def _add_gizmo(
+        self,
+        name: str,
+        scale: float,
+        T: np.ndarray,
+        *,
+        follower: Callable[[], Any],
+        on_end: Callable[[np.ndarray], None],
+    ) -> viser.TransformControlsHandle:
+        """A move gizmo at ``T`` (wxyz_xyz, world) in the robot view, shown at once.
+
+        While dragged it moves ``follower()`` (a scene handle, or None) along; on
+        release it calls ``on_end`` with the new wxyz_xyz pose.
+        """
+        gizmo = self.scene.add_transform_controls(
+            f"{self.scene_root()}/{name}",
+            scale=scale,
             wxyz=T[:4],
             position=T[4:],
             depth_test=False,
         )
         self.ctx.views.show("robot")
 
-        @self.base_gizmo.on_update
+        @gizmo.on_update
         def _(event: viser.TransformControlsEvent) -> None:
-            if self.base_frame is not None:
-                self.base_frame.wxyz = event.target.wxyz
-                self.base_frame.position = event.target.position
+            handle = follower()
+            if handle is not None:
+                handle.wxyz = event.target.wxyz
+                handle.position = event.target.position
             if event.phase == "end":
-                T_new = pose_model(np.asarray(event.target.wxyz), np.asarray(event.target.position))
+                on_end(np.concatenate([event.target.wxyz, event.target.position]))
 
-                def change(task: Any) -> None:
-                    task.plan.robot.T_world_base = T_new
-
-                self.edit(change)
+        return gizmo
 
     def _reset_base(self) -> None:
         def change(task: Any) -> None:
@@ -450,23 +475,13 @@ class RobotPanel(Panel):
         if T is None:
             self.say("this camera has no pose to move yet (run track first)")
             return
-        self.cam_gizmo = self.scene.add_transform_controls(
-            f"{self.scene_root()}/camera_gizmo",
-            scale=0.12,
-            wxyz=T[:4],
-            position=T[4:],
-            depth_test=False,
+        self.cam_gizmo = self._add_gizmo(
+            "camera_gizmo",
+            0.12,
+            T,
+            follower=lambda: self.scene.get_handle_by_name(f"{self.scene_root()}/cameras/{i}"),
+            on_end=lambda T_new: self.save_camera_pose(i, T_new),
         )
-        self.ctx.views.show("robot")
-
-        @self.cam_gizmo.on_update
-        def _(event: viser.TransformControlsEvent) -> None:
-            handle = self.scene.get_handle_by_name(f"{self.scene_root()}/cameras/{i}")
-            if handle is not None:
-                handle.wxyz = event.target.wxyz
-                handle.position = event.target.position
-            if event.phase == "end":
-                self.save_camera_pose(i, np.concatenate([event.target.wxyz, event.target.position]))
 
     def save_camera_pose(self, i: int, T_world_cam: np.ndarray) -> None:
         value = pose_model(T_world_cam[:4], T_world_cam[4:])
