@@ -16,8 +16,7 @@ from pipeline.task import Task, Workspace
 
 def plan_problem(ws: Workspace, task: Task) -> Any:
     """A ``pipeline.plan.PlanProblem`` for the task as it is now (unsaved edits included)."""
-    from pipeline.plan import PlanProblem, robot_from_settings
-    from pipeline.plan._inputs import load_demo
+    from pipeline.plan import PlanProblem, load_demo, robot_from_settings
 
     return PlanProblem(load_demo(ws), task.plan, robot_from_settings(task.plan.robot, ws.root))
 

@@ -102,8 +102,7 @@ class Groups:
         """Part index per point at ``scale`` with the edits applied (-1: table/background), or None."""
         if self.h is None:
             return None
-        from pipeline.reconstruct import apply_edits, parts_at
-        from pipeline.reconstruct.groups import part_labels
+        from pipeline.reconstruct import apply_edits, part_labels, parts_at
 
         drafts = apply_edits(self.h, parts_at(self.h, scale), edits)
         labels = np.asarray(part_labels(self.h, drafts), np.int64)

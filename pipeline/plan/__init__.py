@@ -24,6 +24,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from ._inputs import load_demo
     from .episode import ArmGoal, EpisodePlan, Rejection, plan_episode
     from .grasps import (
         Grasp,
@@ -86,6 +87,7 @@ _WHERE = {
     "joint_trajectory": "interpolate",
     "joint_values": "interpolate",
     "kinematic_model": "robots",
+    "load_demo": "_inputs",
     "path_progress": "interpolate",
     "place": "placement",
     "plan_episode": "episode",
@@ -125,6 +127,7 @@ __all__ = [
     "joint_trajectory",
     "joint_values",
     "kinematic_model",
+    "load_demo",
     "path_progress",
     "place",
     "plan_episode",

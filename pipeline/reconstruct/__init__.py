@@ -7,6 +7,7 @@ from .groups import (
     build_hierarchy,
     cut,
     load_hierarchy,
+    part_labels,
     parts_at,
 )
 from .stage import ReconstructResult, run_reconstruct
@@ -19,6 +20,7 @@ __all__ = [
     "build_hierarchy",
     "cut",
     "load_hierarchy",
+    "part_labels",
     "parts_at",
     "run_reconstruct",
 ]
