@@ -15,6 +15,11 @@
    rejects it; one that would hit another object along the demo's path is only
    kept as a fallback, after every clear one. Near-duplicates are suppressed so
    the top K differ.
+4. The K kept are spread over approach directions: alternately the best-ranked
+   remaining one and the best-ranked one whose approach is at least
+   :data:`SPREAD_DEG` from every one kept so far, so a scene where every top-down
+   grasp fails (a mug set under a spout) still offers side grasps to the
+   planner's retries, while near-best ones stay among the first tried.
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ MIN_WIDTH_M = 0.004
 APPROACH_WEIGHT_M = 0.1  # metres of fingertip distance one unit of approach misalignment is worth
 ROLLS = 12  # approach directions tried around each closing axis
 HULL_VERTICES = 48  # per gripper geom; a hull of a subset lies inside the true one
+SPREAD_DEG = 40.0  # approach directions the kept grasps are spread over
+POOL = 3  # collision-free candidates collected per grasp kept, to spread them from
 
 
 @dataclass(frozen=True, eq=False)
@@ -326,11 +333,15 @@ class Surroundings:
         obstacles: ``(N, 3)`` surface points of the other objects there (world).
         open_jaws: Whether the jaws are open there (at the grasp and the release); while
             the part is held only the fixed geoms are checked, the jaws being closed on it.
+        set_down: The part is set down on these objects here (the demo's release onto
+            another object): every generated episode repeats this relative pose, so a
+            collision with them here rules the grasp out instead of demoting it.
     """
 
     T_world_part: FloatArray
     obstacles: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     open_jaws: bool = True
+    set_down: bool = False
 
 
 def gripper_hits(
@@ -339,7 +350,11 @@ def gripper_hits(
     part_points: FloatArray,
     around: Sequence[Surroundings] = (),
 ) -> str | None:
-    """Why an open gripper at ``T_part_tcp`` collides (``"part"``, ``"table"``, ``"object"``), or None.
+    """Why an open gripper at ``T_part_tcp`` collides, or None.
+
+    Reasons: ``"part"``, ``"table"``, ``"object"`` (another object somewhere along the demo's
+    path, which other placements may avoid) or ``"set_down"`` (the object the part is set
+    down on, at the release: no placement avoids it).
 
     Args:
         gripper: The open gripper.
@@ -360,7 +375,7 @@ def gripper_hits(
             len(where.obstacles)
             and gripper.contains(_to_local(M, where.obstacles), jaws=where.open_jaws).any()
         ):
-            return "object"
+            return "set_down" if where.set_down else "object"
     return None
 
 
@@ -417,21 +432,66 @@ def sample_grasps(
 
     kept: list[Grasp] = []
     backup: list[Grasp] = []  # clear of the part and the table, not of the other objects
-    for checks, i in enumerate(np.argsort(score, kind="stable")):
-        if len(kept) >= k or checks >= max_checks:
-            break
+    approach = Rotation.from_quat(frames[:, :4], scalar_first=True).apply([0.0, 0.0, 1.0])
+    cos_spread = np.cos(np.radians(SPREAD_DEG))
+    per_direction = max(2, k // 4)  # kept near one approach before other approaches are sought
+    kept_dirs: list[FloatArray] = []
+    deferred: list[int] = []  # candidates whose approach the kept ones already cover
+    checks = 0
+
+    def check(i: int) -> None:
+        nonlocal checks
         T = frames[i]
         if any(
             np.linalg.norm(T[4:] - np.asarray(g.T_part_grasp[4:])) < 0.01
             and rotation_angle_deg(T[:4], g.T_part_grasp[:4]) < 25.0
             for g in (*kept, *backup)
         ):
-            continue
+            return
+        checks += 1
         why = gripper_hits(gripper, tcp_pose(T, widths[i], gripper.jaw_offset), points, around)
         grasp = Grasp(part, tuple(float(v) for v in T), float(widths[i]), float(score[i]))
         if why is None:
             kept.append(grasp)
-        elif why == "object" and len(backup) < k:
+            kept_dirs.append(approach[i])
+        elif why == "object" and len(backup) < POOL * k:
             backup.append(grasp)
+
+    for i in np.argsort(score, kind="stable"):
+        if len(kept) >= POOL * k or checks >= max_checks:
+            break
+        covered = np.sum(np.array(kept_dirs).reshape(-1, 3) @ approach[i] > cos_spread)
+        if covered >= per_direction:
+            deferred.append(int(i))  # look for other approaches first
+            continue
+        check(int(i))
+    for i in deferred:  # too few found elsewhere: the covered approaches after all
+        if len(kept) >= k or checks >= max_checks:
+            break
+        check(i)
     # The other objects are checked along the demo's path only; the IK checks the real one.
-    return kept + backup[: k - len(kept)]
+    chosen = spread_approaches(kept, k)
+    return chosen + spread_approaches(backup, k - len(chosen))
+
+
+def spread_approaches(ranked: Sequence[Grasp], k: int, min_deg: float = SPREAD_DEG) -> list[Grasp]:
+    """``k`` of ``ranked`` (best first), alternately the best remaining one and the best
+    remaining one whose approach is at least ``min_deg`` from every one chosen so far
+    (the best remaining when none is), so retries mix near-best and other approaches."""
+    if k <= 0:
+        return []
+    z = np.array(
+        [
+            Rotation.from_quat(g.T_part_grasp[:4], scalar_first=True).apply([0.0, 0.0, 1.0])
+            for g in ranked
+        ]
+    ).reshape(-1, 3)
+    cos_min = np.cos(np.radians(min_deg))
+    left = list(range(len(ranked)))
+    out: list[int] = []
+    while left and len(out) < k:
+        far = [i for i in left if all(z[i] @ z[j] <= cos_min for j in out)]
+        pick = far[0] if far and len(out) % 2 == 1 else left[0]
+        out.append(pick)
+        left.remove(pick)
+    return [ranked[i] for i in out]

@@ -53,7 +53,7 @@ TARGET_RADIUS_M = 0.03
 # Demo motion faster than this is slowed down uniformly (robots move slower than people).
 MAX_PART_SPEED = 0.3  # m/s
 MAX_PART_TURN = np.radians(60.0)  # rad/s
-GRASP_TRIES = 3
+GRASP_TRIES = 6  # grasps (spread over approaches) tried per episode before it is rejected
 POINT_SPACING_M = 0.008
 MAX_POINTS = 4000
 AROUND_FRAMES = 6  # demo frames of the transport at which a grasp must be collision-free
@@ -368,13 +368,17 @@ class PlanProblem:
         pref = Rotation.from_quat(T_start[:4], scalar_first=True).inv().apply(pref_world)
         rng = np.random.default_rng([self.settings.seed, 7919, arm])
         geometry = gripper_geometry(self.robot, self.robot.arms[arm])
-        carried = set(self._subtree(self._carried_root(part)))
+        root = self._carried_root(part)
+        carried = set(self._subtree(root))
         others = [q for q in d.part_ids if q not in carried]
+        set_down = self._joint(part) is None and self._find_anchor(part, root) is not None
 
         def around(f: int) -> Surroundings:
             pts = [transform_points(d.T_world_part[f, d.index(q)], self.points[q]) for q in others]
             world = np.concatenate(pts) if pts else np.zeros((0, 3))
-            return Surroundings(d.T_world_part[f, p], world, open_jaws=f in (g, r))
+            return Surroundings(
+                d.T_world_part[f, p], world, open_jaws=f in (g, r), set_down=set_down and f == r
+            )
 
         found = sample_grasps(
             part,

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.geometry import pose
 from pipeline.plan import antipodal_pairs, get_robot, gripper_geometry, sample_grasps, tcp_pose
-from pipeline.plan.grasps import Surroundings, gripper_hits
+from pipeline.plan.grasps import SPREAD_DEG, Grasp, Surroundings, gripper_hits, spread_approaches
 
 
 def _points(sampled: object) -> np.ndarray:
@@ -35,6 +35,48 @@ def test_antipodal_pairs_on_a_box_span_its_sides() -> None:
     assert np.all(np.sum(normals[:, 1] * u, axis=1) >= cone - 1e-9)
 
 
+def _grasp_along(approach: tuple[float, float, float], score: float) -> Grasp:
+    z = np.asarray(approach, float) / np.linalg.norm(approach)
+    x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z], axis=1)
+    q = Rotation.from_matrix(R).as_quat(scalar_first=True)
+    return Grasp("p", (*q, 0.0, 0.0, 0.0), 0.03, score)
+
+
+def test_spread_alternates_the_best_remaining_and_the_best_of_another_direction() -> None:
+    down = [_grasp_along((0.05 * i, 0.0, -1.0), 0.1 + 0.01 * i) for i in range(5)]
+    side = _grasp_along((1.0, 0.0, 0.0), 0.5)
+    tilted = _grasp_along((1.0, 0.0, -1.0), 0.4)
+    ranked = [*down, tilted, side]
+    got = spread_approaches(ranked, 5)
+    assert got == [down[0], tilted, down[1], side, down[2]]  # tilted and side 45 deg apart
+    assert spread_approaches(ranked, 0) == []
+    assert spread_approaches(ranked, 10) == [down[0], tilted, down[1], side, *down[2:]]
+
+
+def test_a_grasp_hitting_the_object_the_part_is_set_down_on_is_ruled_out(panda_gripper) -> None:
+    box = trimesh.creation.box((0.03, 0.05, 0.10))
+    T_world = pose(xyz=(0.0, 0.0, 0.05))
+    shelf = _points(trimesh.creation.box((0.3, 0.3, 0.01)).sample(3000, seed=2)) + np.array(
+        [0, 0, 0.16]
+    )
+    common = {"k": 8, "preferred_approach": [0, 0, -1]}
+    demoted = sample_grasps(
+        "box", box, panda_gripper, np.random.default_rng(0),
+        around=[Surroundings(T_world, shelf)], **common,
+    )  # fmt: skip
+    ruled_out = sample_grasps(
+        "box", box, panda_gripper, np.random.default_rng(0),
+        around=[Surroundings(T_world, shelf, set_down=True)], **common,
+    )  # fmt: skip
+    # A shelf 6 cm above the box: top-down grasps put the hand into it.
+    assert len(ruled_out) < len(demoted)
+    for g in ruled_out:
+        approach = Rotation.from_quat(g.T_part_grasp[:4], scalar_first=True).apply([0, 0, 1])
+        assert approach[2] > -0.9
+
+
 def test_too_wide_parts_have_no_pairs() -> None:
     ball = trimesh.creation.icosphere(radius=0.06)
     contacts, _ = antipodal_pairs(ball, np.random.default_rng(0), samples=300, max_width=0.076)
@@ -56,7 +98,11 @@ def test_grasps_are_collision_free_and_ranked_by_the_fingertips(panda_gripper) -
         around=[Surroundings(T_world)],
     )
     assert len(grasps) == 8
-    assert [g.score for g in grasps] == sorted(g.score for g in grasps)
+    assert grasps[0].score == min(g.score for g in grasps)
+    z = [Rotation.from_quat(g.T_part_grasp[:4], scalar_first=True).apply([0, 0, 1]) for g in grasps]
+    assert (
+        np.degrees(np.arccos(np.clip(z[0] @ z[1], -1, 1))) >= SPREAD_DEG
+    )  # the 2nd: another way in
     best = grasps[0]
     R = Rotation.from_quat(best.T_part_grasp[:4], scalar_first=True).as_matrix()
     assert abs(abs(R[0, 1]) - 1.0) < 0.05  # closing axis (y) along the box's x: the 3 cm pinch

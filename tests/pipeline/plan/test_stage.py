@@ -145,7 +145,7 @@ def test_grasp_candidates_are_kept_and_a_pinned_grasp_wins(pick: Workspace, tmp_
     ws = Workspace(tmp_path / "copy")
     shutil.copytree(pick.root, ws.root)
     task = ws.load()
-    chosen = sampled[min(3, len(sampled) - 1)]
+    chosen = sampled[min(2, len(sampled) - 1)]  # even places follow the ranking: near-best
     task.plan.grasps = [GraspChoice(**{**chosen.model_dump(), "pinned": True})]
     task.plan.episodes = 2
     ws.save(task)
