@@ -377,7 +377,11 @@ class RobotPanel(Panel):
         return [c.name for c in self.state.task.render.cameras]
 
     def camera_pose(self, i: int) -> np.ndarray | None:
-        """T_world_cam (OpenCV) of camera ``i``; the first one defaults to the demo camera."""
+        """T_world_cam (OpenCV) of camera ``i``: where ``pipeline.render`` puts it.
+
+        Uses the track's demo camera and first frame (the render uses a plan's, which
+        starts from a randomised placement of the same work area).
+        """
         cams = self.state.task.render.cameras
         if i >= len(cams):
             return None
@@ -385,23 +389,11 @@ class RobotPanel(Panel):
         if cam.T_world_cam is not None:
             return pose(cam.T_world_cam.wxyz, cam.T_world_cam.xyz)
         track = load_track(self.ctx.ws)
-        if track is not None:
-            if i == 0:
-                return track.T_world_cam
-            # Others without a pose: where pipeline.render puts them, the demo view turned
-            # about the work-area centre by +-60, +-120... degrees (render/config.py _cameras).
-            found = pipeline_function("render.config", "orbit")
-            if found.fn is not None:
-                n_auto = sum(1 for c in cams[1 : i + 1] if c.T_world_cam is None and not c.wrist)
-                yaw = 60.0 * ((n_auto + 1) // 2) * (1 if n_auto % 2 else -1)
-                centre = (
-                    track.T_world_part[0, :, 4:].mean(axis=0)
-                    if track.T_world_part.shape[1]
-                    else np.zeros(3)
-                )
-                centre[2] = max(float(centre[2]), 0.02)
-                return np.asarray(found.fn(track.T_world_cam, centre, yaw), np.float64)
-        return None
+        if track is None:
+            return None
+        from pipeline.render import camera_poses, work_centre
+
+        return camera_poses(cams, track.T_world_cam, work_centre(track.T_world_part))[i]
 
     def draw_cameras(self) -> None:
         root = f"{self.scene_root()}/cameras"

@@ -3,7 +3,7 @@
 from ._preset import PRESETS, Preset
 from ._robot import RobotVisual, robot_visual
 from ._textures import BACKGROUND_TEXTURES, TABLE_TEXTURES, ProceduralTexture
-from .config import demo_camera, scene_config
+from .config import camera_poses, demo_camera, orbit, scene_config, work_centre
 from .lod import allocate_budget, decimate, lod_mesh, robot_lod
 from .randomise import (
     CameraJitter,
@@ -50,6 +50,7 @@ __all__ = [
     "apply_randomisation",
     "build_scene",
     "build_spec",
+    "camera_poses",
     "decimate",
     "demo_camera",
     "episode_seed",
@@ -59,9 +60,11 @@ __all__ = [
     "mujoco_to_opencv",
     "noise_weights",
     "opencv_to_mujoco",
+    "orbit",
     "plan_files",
     "robot_lod",
     "robot_visual",
     "sample_randomisation",
     "scene_config",
+    "work_centre",
 ]

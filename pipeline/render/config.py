@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +86,43 @@ def _part_files(ws: Workspace, part_ids: tuple[str, ...]) -> dict[str, tuple[Pat
     return out
 
 
+def work_centre(T_world_part: np.ndarray) -> np.ndarray:
+    """(3,) centre of the work area: the parts' mean first-frame position, at least 2 cm up.
+
+    Args:
+        T_world_part: (T, P, 7) wxyz_xyz part poses (a plan's or the track's).
+    """
+    T = np.asarray(T_world_part, np.float64)
+    centre = T[0, :, 4:].mean(axis=0) if T.shape[1] else np.zeros(3)
+    return np.array([centre[0], centre[1], max(float(centre[2]), 0.02)])
+
+
+def camera_poses(
+    settings: Sequence[CameraSettings], T_world_demo: np.ndarray, centre: np.ndarray
+) -> list[np.ndarray | None]:
+    """T_world_cam (OpenCV, wxyz_xyz) of each render camera; None for a wrist camera.
+
+    A saved ``T_world_cam`` wins. Otherwise the first camera is the demo camera
+    ``T_world_demo``, and every further one is another view of the same work area:
+    the demo view turned about the vertical axis through ``centre`` by +60, -60,
+    +120, -120... degrees.
+    """
+    out: list[np.ndarray | None] = []
+    n_auto = 0
+    for i, cam in enumerate(settings):
+        if cam.wrist:
+            out.append(None)
+        elif cam.T_world_cam is not None:
+            out.append(poses.pose(cam.T_world_cam.wxyz, cam.T_world_cam.xyz))
+        elif i == 0:
+            out.append(np.asarray(T_world_demo, np.float64))
+        else:
+            n_auto += 1
+            yaw = 60.0 * ((n_auto + 1) // 2) * (1 if n_auto % 2 else -1)
+            out.append(orbit(np.asarray(T_world_demo), centre, yaw))
+    return out
+
+
 def _cameras(
     settings: list[CameraSettings],
     demo: tuple[Pose7, float] | None,
@@ -95,27 +133,13 @@ def _cameras(
         eye = centre + np.array([0.9, 0.0, 0.6])
         demo = (_pose7(look_at(eye, centre)), 55.0)
     out: list[CameraSpec] = []
-    n_auto = 0
-    for i, cam in enumerate(settings):
-        if cam.wrist:
+    world = camera_poses(settings, np.asarray(demo[0]), centre)
+    for i, (cam, T) in enumerate(zip(settings, world, strict=True)):
+        if T is None:
             out.append(CameraSpec(cam.name, robot.wrist_T_body_cam(), cam.fovy_deg, wrist=True))
-        elif cam.T_world_cam is not None:
-            out.append(
-                CameraSpec(
-                    cam.name,
-                    _pose7(poses.pose(cam.T_world_cam.wxyz, cam.T_world_cam.xyz)),
-                    cam.fovy_deg,
-                )
-            )
-        elif i == 0:
-            out.append(CameraSpec(cam.name, demo[0], demo[1]))
         else:
-            # Another view of the same work area: the demo view turned about the vertical axis.
-            n_auto += 1
-            yaw = 60.0 * ((n_auto + 1) // 2) * (1 if n_auto % 2 else -1)
-            out.append(
-                CameraSpec(cam.name, _pose7(orbit(np.asarray(demo[0]), centre, yaw)), cam.fovy_deg)
-            )
+            fovy = demo[1] if i == 0 and cam.T_world_cam is None else cam.fovy_deg
+            out.append(CameraSpec(cam.name, _pose7(T), fovy))
     names = [c.name for c in out]
     if len(set(names)) != len(names):
         raise R2R2RError(
@@ -139,10 +163,7 @@ def scene_config(ws: Workspace, task: Task, sample: Trajectory) -> SceneConfig:
     preset = PRESETS[task.render.quality]
     lod_dir = ws.cache_dir / "lod"
 
-    centre = (
-        sample.T_world_part[0, :, 4:].mean(axis=0) if sample.T_world_part.shape[1] else np.zeros(3)
-    )
-    centre = np.array([centre[0], centre[1], max(float(centre[2]), 0.02)])
+    centre = work_centre(sample.T_world_part)
     if sample.T_world_base is not None:
         base = sample.T_world_base
     elif task.plan.robot.T_world_base is not None:
