@@ -37,8 +37,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 from pipeline.errors import R2R2RError  # noqa: E402
-from pipeline.plan import get_robot, robot_mjspec  # noqa: E402
-from pipeline.plan._inputs import load_demo  # noqa: E402
+from pipeline.plan import get_robot, load_demo, robot_mjspec  # noqa: E402
 from pipeline.plan.episode import TRANSPORT  # noqa: E402
 from pipeline.plan.problem import PlanProblem  # noqa: E402
 from pipeline.synthetic import build_example  # noqa: E402
