@@ -29,7 +29,6 @@ Usage: ``python benchmarks/generate.py [--episodes N] [--scaling-episodes M]
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -43,10 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("MENAGERIE_ROOT", str(ROOT.parent / "shared" / "menagerie"))
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
-import trimesh  # noqa: E402
 
-from pipeline.geometry import as_matrix  # noqa: E402
 from pipeline.task import Workspace  # noqa: E402
 
 TASK = "mug_coffee_maker"
@@ -56,21 +52,9 @@ TARGET_FRAMES = 150
 
 def _prepare(root: Path, name: str, episodes: int, checkpoint_every: int | None) -> Workspace:
     """A fresh copy of an example task with assets/ and track/ from its ground truth."""
-    from pipeline.synthetic import build_example
-    from tests.pipeline.plan.gt_inputs import write_plan_inputs
+    from tests.pipeline.plan.gt_inputs import ground_truth_task
 
-    source = build_example(name, size="small")
-    if root.exists():
-        shutil.rmtree(root)
-    root.mkdir(parents=True)
-    for sub in ("task.json", "ground_truth"):
-        src = source.root / sub
-        (shutil.copytree if src.is_dir() else shutil.copy2)(src, root / sub)
-    ws = Workspace.open(root)
-    for sub in ("assets", "track", "plans", "cache"):
-        (root / sub).mkdir(exist_ok=True)
-    write_plan_inputs(ws)
-    _textured_render_meshes(ws)
+    ws = ground_truth_task(root, name, textured=True)
     task = ws.load()
     task.plan.episodes = episodes
     task.generate.episodes = episodes
@@ -79,25 +63,6 @@ def _prepare(root: Path, name: str, episodes: int, checkpoint_every: int | None)
         task.generate.checkpoint_every = checkpoint_every
     ws.save(task)
     return ws
-
-
-def _textured_render_meshes(ws: Workspace) -> None:
-    """Give each part its textured ground-truth mesh as ``render.obj`` + ``texture.png``."""
-    gt = ws.ground_truth_dir
-    scene = json.loads((gt / "scene.json").read_text())
-    doc = json.loads((ws.assets_dir / "parts.json").read_text())
-    by_id = {p["id"]: p for p in doc["parts"]}
-    for p in scene["parts"]:
-        mesh = trimesh.load(gt / p["mesh"], force="mesh", process=False)
-        assert isinstance(mesh, trimesh.Trimesh)
-        mesh.apply_transform(as_matrix(np.asarray(p["T_world_part_scan"], np.float64)))
-        mesh.apply_translation(-np.asarray(by_id[p["name"]]["T_world_part"][4:]))
-        folder = ws.assets_dir / "parts" / p["name"]
-        mesh.export(folder / "render.obj")
-        shutil.copy2(gt / p["texture"], folder / "texture.png")
-        by_id[p["name"]]["render_mesh"] = f"parts/{p['name']}/render.obj"
-        by_id[p["name"]]["texture"] = f"parts/{p['name']}/texture.png"
-    (ws.assets_dir / "parts.json").write_text(json.dumps(doc, indent=1))
 
 
 def _render_floor(ws: Workspace) -> tuple[float, int, str]:

@@ -44,8 +44,11 @@ class Tolerances:
         table_m: Allowed depth of a robot geom below the table plane (m).
         gripper_closed: Gripper command at or above which the gripper counts as closed.
         blank_std: A frame whose pixel standard deviation is below this is blank.
-        frozen_diff: Mean absolute frame-to-frame change (grey levels) below which a
-            frame counts as unchanged.
+        frozen_diff: Mean absolute change (grey levels) from the frame ``frozen_lag_s``
+            earlier below which a frame counts as unchanged. A lag, not the previous frame:
+            a codec may repeat a frame when the change between neighbours is tiny (slow
+            motion, small images), while a stuck renderer repeats it for good.
+        frozen_lag_s: That lag (s).
         frozen_fraction: Images are frozen when more than this fraction of the frames in
             which the robot moves are unchanged.
     """
@@ -58,6 +61,7 @@ class Tolerances:
     gripper_closed: float = 0.5
     blank_std: float = 1.0
     frozen_diff: float = 0.2
+    frozen_lag_s: float = 0.2
     frozen_fraction: float = 0.5
 
 
@@ -427,10 +431,11 @@ def _check_images(
         if blank.any():
             problems.append(f"camera {cam}: blank frames {_runs(blank)}")
         n = min(len(imgs), len(moving))
-        if n > 1:
-            diff = np.abs(np.diff(imgs[:n], axis=0)).mean(axis=(1, 2, 3))
+        lag = max(1, round(tol.frozen_lag_s * fps))
+        if n > lag:
+            diff = np.abs(imgs[lag:n] - imgs[: n - lag]).mean(axis=(1, 2, 3))
             still = np.zeros(n, bool)
-            still[1:] = diff < tol.frozen_diff
+            still[lag:] = diff < tol.frozen_diff
             mv = moving[:n]
             if mv.sum() >= 2 and (still & mv).sum() > tol.frozen_fraction * mv.sum():
                 problems.append(

@@ -15,6 +15,8 @@ along the palm's finger axis, and the true grasp/release frames and joints.
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -144,3 +146,46 @@ def write_plan_inputs(ws: Workspace) -> None:
     }
     (track / "events.json").write_text(json.dumps(events, indent=1))
     write_manifest(ws, "track", "ground-truth-fixture")
+
+
+def ground_truth_task(root: Path, name: str, *, textured: bool = False) -> Workspace:
+    """A fresh copy of example ``name`` (small) at ``root`` with assets/ and track/ from its ground truth.
+
+    ``textured`` gives each part its textured ground-truth mesh as ``render.obj`` +
+    ``texture.png`` (what a perfect reconstruct would render), for generation.
+    """
+    from pipeline.synthetic import build_example
+
+    source = build_example(name, size="small")
+    if root.exists():
+        shutil.rmtree(root)
+    root.mkdir(parents=True)
+    for sub in ("task.json", "ground_truth"):
+        src = source.root / sub
+        (shutil.copytree if src.is_dir() else shutil.copy2)(src, root / sub)
+    ws = Workspace.open(root)
+    for sub in ("assets", "track", "plans", "cache"):
+        (root / sub).mkdir(exist_ok=True)
+    write_plan_inputs(ws)
+    if textured:
+        _textured_render_meshes(ws)
+    return ws
+
+
+def _textured_render_meshes(ws: Workspace) -> None:
+    """Give each part its textured ground-truth mesh as ``render.obj`` + ``texture.png``."""
+    gt = ws.ground_truth_dir
+    scene = json.loads((gt / "scene.json").read_text())
+    doc = json.loads((ws.assets_dir / "parts.json").read_text())
+    by_id = {p["id"]: p for p in doc["parts"]}
+    for p in scene["parts"]:
+        mesh = trimesh.load(gt / p["mesh"], force="mesh", process=False)
+        assert isinstance(mesh, trimesh.Trimesh)
+        mesh.apply_transform(as_matrix(np.asarray(p["T_world_part_scan"], np.float64)))
+        mesh.apply_translation(-np.asarray(by_id[p["name"]]["T_world_part"][4:]))
+        folder = ws.assets_dir / "parts" / p["name"]
+        mesh.export(folder / "render.obj")
+        shutil.copy2(gt / p["texture"], folder / "texture.png")
+        by_id[p["name"]]["render_mesh"] = f"parts/{p['name']}/render.obj"
+        by_id[p["name"]]["texture"] = f"parts/{p['name']}/texture.png"
+    (ws.assets_dir / "parts.json").write_text(json.dumps(doc, indent=1))
