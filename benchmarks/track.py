@@ -6,7 +6,8 @@ rotation error median <= 1 deg and p95 <= 3 deg; translation error median <=
 hands in the bimanual task); grasp frame within 3 frames; joint axis error <=
 3 deg and the right type; speed >= 10 fps (2 cores, 640x480, hands included).
 
-The assets come from ``pipeline.reconstruct`` when it is installed, else from
+The assets come from ``pipeline.reconstruct`` when it is installed (the articulated
+examples cut at part scale 0.3, as a user sets it so the moving piece is a part), else from
 the ground-truth fixture ``tests/pipeline/track/gt_assets.py`` (said in the
 output). The reconstructed world is aligned to the ground-truth world by the
 similarity that maps the reconstructed scan cameras onto the true ones, and
@@ -37,6 +38,7 @@ from pipeline.geometry import as_matrix  # noqa: E402
 from pipeline.task import Workspace  # noqa: E402
 
 TASKS = ("pick_toy", "mug_coffee_maker", "open_drawer", "turn_faucet", "lift_box_bimanual")
+ARTICULATED_CUT = 0.3  # part-group cut of the articulated examples (moving piece split off)
 
 
 def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -60,6 +62,14 @@ def _assets(ws: Workspace, which: str) -> str:
         run_reconstruct = None
     if run_reconstruct is not None:
         from pipeline.task import read_manifest, stage_status
+
+        scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
+        task = ws.load()
+        if scene["joints"] and task.reconstruct.cut_scale > ARTICULATED_CUT:
+            # The part review a user does in the app: at the default cut the drawer (the
+            # faucet handle) stays one part with its cabinet (body); docs/formats.md.
+            task.reconstruct.cut_scale = ARTICULATED_CUT
+            ws.save(task)
 
         fixture = (read_manifest(ws, "reconstruct") or {}).get("fixture")
         if fixture or stage_status(ws, "reconstruct") != "fresh":

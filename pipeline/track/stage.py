@@ -351,7 +351,9 @@ def run_track(
 
     if all(onset_and_stop(T_world[:, p.index], p.size) is None for p in scene.parts):
         raise R2R2RError(
-            "no part moves in the demo video; record a demonstration in which the object is moved"
+            "no part moves in the demo video; record a demonstration in which the object is moved "
+            "(if only a piece of an object moves, a drawer or a handle, cut the parts finer: "
+            "task.reconstruct.cut_scale or the app's scale slider, then reconstruct again)"
         )
 
     # 5. Hands: keypoints, 3D, grasped part and grasp/release frames.
