@@ -161,16 +161,18 @@ class GeneratePanel(Panel):
 
     # Settings.
     def save(self) -> None:
-        episodes, workers, seed = (
-            int(self.episodes.value),
-            int(self.workers.value),
-            int(self.seed.value),
-        )
-        action, quality = str(self.action.value), str(self.quality.value)
-        w, h = (int(v) for v in self.resolution.value)
-        switches = {name: bool(handle.value) for name, handle in self.switches.items()}
-
+        # Every setting is saved from its widget, so the widgets are read inside the edit,
+        # under the task lock: when two browsers change two settings at once, the save that
+        # runs last must see both (read before the lock, it could put back an older value).
         def change(task: Any) -> None:
+            episodes, workers, seed = (
+                int(self.episodes.value),
+                int(self.workers.value),
+                int(self.seed.value),
+            )
+            action, quality = str(self.action.value), str(self.quality.value)
+            w, h = (int(v) for v in self.resolution.value)
+            switches = {name: bool(handle.value) for name, handle in self.switches.items()}
             task.generate.episodes = episodes
             task.plan.episodes = episodes
             task.generate.workers = workers

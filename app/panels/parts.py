@@ -443,12 +443,14 @@ class PartsPanel(Panel):
     # Hierarchy cut.
     def recut(self) -> None:
         """Save the cut scale and re-colour the parts live with the reconstruct package's cut."""
-        value = float(self.cut.value)
 
         def change(task: Any) -> None:
-            task.reconstruct.cut_scale = value
+            # Read under the task lock: a dragged slider's callbacks overlap, and the
+            # one that saves last must save the slider's last value.
+            task.reconstruct.cut_scale = float(self.cut.value)
 
         self.edit(change)
+        value = float(self.state.task.reconstruct.cut_scale)
         labels = (
             self.groups.labels(value, self.state.task.reconstruct.part_edits)
             if self.groups is not None

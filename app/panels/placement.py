@@ -180,11 +180,18 @@ class PlacementPanel(Panel):
         name = str(self.object.value)
         if name not in self.objects:
             return
-        self.save(name, self._from_sliders())
+        self.save(name)
 
-    def save(self, name: str, placement: Placement) -> None:
+    def save(self, name: str, placement: Placement | None = None) -> None:
+        """Store ``name``'s range: ``placement``, or what the sliders show.
+
+        The sliders are read inside the edit, under the task lock: when two browsers move
+        two sliders at once, the save that runs last must see both.
+        """
+
         def change(task: Any) -> None:
-            task.plan.placements = {**task.plan.placements, name: placement}
+            chosen = placement if placement is not None else self._from_sliders()
+            task.plan.placements = {**task.plan.placements, name: chosen}
 
         self.edit(change)
         self.draw(name)

@@ -582,10 +582,9 @@ class TrackPanel(Panel):
         self.edit(change)
 
     def _save_threshold(self) -> None:
-        value = float(self.threshold.value)
-
         def change(task: Any) -> None:
-            task.track.min_confidence = value
+            # Read under the task lock, so the last of two quick moves is the one saved.
+            task.track.min_confidence = float(self.threshold.value)
 
         self.edit(change)
 
