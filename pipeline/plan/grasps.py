@@ -306,6 +306,32 @@ def grasp_frames(contacts: FloatArray, rolls: int = 12) -> FloatArray:
     return np.stack(out, axis=1).reshape(-1, 7)
 
 
+def aligned_frames(
+    contacts: FloatArray, approach: npt.ArrayLike, cone_deg: float
+) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    """One grasp pose per contact pair, approaching along ``approach`` as nearly as the pair's
+    closing axis allows; pairs whose best approach is over ``cone_deg`` off are dropped.
+
+    Returns:
+        ``(M', 7)`` grasp poses and ``(M',)`` the index of each one's contact pair.
+
+    For arms with fewer than six joints (SO-101): a straight-down approach is reachable
+    in every arm plane, with the wrist roll turning the jaws, so those arms grasp so.
+    """
+    c1, c2 = contacts[:, 0], contacts[:, 1]
+    y = c2 - c1
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    a = np.asarray(approach, np.float64) / np.linalg.norm(approach)
+    z = a[None] - (y @ a)[:, None] * y  # the approach projected off the closing axis
+    norm = np.linalg.norm(z, axis=1)
+    ok = norm >= np.cos(np.radians(cone_deg))  # |z| = cos(angle between approach and z)
+    z = z[ok] / norm[ok, None]
+    y = y[ok]
+    x = np.cross(y, z)
+    q = Rotation.from_matrix(np.stack([x, y, z], axis=2)).as_quat(scalar_first=True)
+    return np.concatenate([q, ((c1 + c2) / 2)[ok]], axis=1), np.flatnonzero(ok)
+
+
 def fingertip_distance(contacts: FloatArray, tips: FloatArray | None) -> FloatArray:
     """Mean contact-to-fingertip distance (m) per pair, the better of the two jaw assignments.
 
@@ -393,6 +419,7 @@ def sample_grasps(
     k: int,
     tips: FloatArray | None = None,
     preferred_approach: npt.ArrayLike | None = None,
+    approach_cone_deg: float | None = None,
     around: Sequence[Surroundings] = (),
     samples: int = 1000,
     max_checks: int = 2500,
@@ -407,6 +434,8 @@ def sample_grasps(
         k: How many to keep.
         tips: ``(2, 3)`` demo thumb and index tips in the part frame at the grasp, if known.
         preferred_approach: ``(3,)`` unit approach direction (part frame) to favour, if any.
+        approach_cone_deg: With ``preferred_approach``: only grasps approaching along it as
+            nearly as each closing axis allows, at most this far off (:func:`aligned_frames`).
         around: Part poses at which the gripper must clear the table and the other objects.
 
         samples: Surface points tried.
@@ -415,9 +444,11 @@ def sample_grasps(
     contacts, _ = antipodal_pairs(mesh, rng, samples=samples, max_width=gripper.width_open - 0.004)
     if len(contacts) == 0:
         return []
-    rolls = ROLLS
-    frames = grasp_frames(contacts, rolls)
-    pair = np.repeat(np.arange(len(contacts)), rolls)
+    if approach_cone_deg is not None and preferred_approach is not None:
+        frames, pair = aligned_frames(contacts, preferred_approach, approach_cone_deg)
+    else:
+        frames = grasp_frames(contacts, ROLLS)
+        pair = np.repeat(np.arange(len(contacts)), ROLLS)
     score = fingertip_distance(contacts, tips)[pair]
     if preferred_approach is not None:
         pref = np.asarray(preferred_approach, np.float64)

@@ -53,6 +53,7 @@ TARGET_RADIUS_M = 0.03
 # Demo motion faster than this is slowed down uniformly (robots move slower than people).
 MAX_PART_SPEED = 0.3  # m/s
 MAX_PART_TURN = np.radians(60.0)  # rad/s
+SHORT_ARM_CONE_DEG = 15.0  # grasps of a < 6-joint arm approach at most this far off straight down
 GRASP_TRIES = 6  # grasps (spread over approaches) tried per episode before it is rejected
 POINT_SPACING_M = 0.008
 MAX_POINTS = 4000
@@ -362,8 +363,13 @@ class PlanProblem:
             if world is not None:
                 tips = transform_points(invert(d.T_world_part[g, p]), world)
         toward = _unit(T_start[4:6] - self.arm_bases[arm][:2])
+        # An arm with fewer than six joints reaches a straight-down approach in any arm plane
+        # (its wrist roll turns the jaws) but a tilted one only in its own plane: straight down.
+        short = len(self.robot.arms[arm].joints) < 6
         pref_world = np.array([0.0, 0.0, -1.0]) + (
-            self.robot.approach_tilt * np.append(toward, 0.0) if toward is not None else 0.0
+            self.robot.approach_tilt * np.append(toward, 0.0)
+            if toward is not None and not short
+            else 0.0
         )
         pref = Rotation.from_quat(T_start[:4], scalar_first=True).inv().apply(pref_world)
         rng = np.random.default_rng([self.settings.seed, 7919, arm])
@@ -388,6 +394,7 @@ class PlanProblem:
             k=k,
             tips=tips,
             preferred_approach=pref,
+            approach_cone_deg=SHORT_ARM_CONE_DEG if short else None,
             around=[
                 around(f) for f in np.unique(np.linspace(g, r, AROUND_FRAMES).round().astype(int))
             ],

@@ -9,7 +9,14 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.geometry import pose
 from pipeline.plan import antipodal_pairs, get_robot, gripper_geometry, sample_grasps, tcp_pose
-from pipeline.plan.grasps import SPREAD_DEG, Grasp, Surroundings, gripper_hits, spread_approaches
+from pipeline.plan.grasps import (
+    SPREAD_DEG,
+    Grasp,
+    Surroundings,
+    aligned_frames,
+    gripper_hits,
+    spread_approaches,
+)
 
 
 def _points(sampled: object) -> np.ndarray:
@@ -158,3 +165,21 @@ def test_flipped_grasp_swaps_the_jaws() -> None:
 def test_one_sided_jaw_moves_the_tcp() -> None:
     T = tcp_pose(pose(xyz=(0.0, 0.0, 0.0)), 0.04, 0.5)
     np.testing.assert_allclose(T[4:], [0.0, -0.02, 0.0], atol=1e-12)
+
+
+def test_aligned_frames_approach_as_near_the_wanted_direction_as_each_closing_axis_allows() -> None:
+    rng = np.random.default_rng(3)
+    c1 = rng.normal(size=(200, 3)) * 0.02
+    axis = rng.normal(size=(200, 3))
+    axis[:50, 2] = 0.0  # horizontal closing axes: straight down is exact
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    contacts = np.stack([c1, c1 + 0.03 * axis], axis=1)
+    frames, pair = aligned_frames(contacts, [0.0, 0.0, -2.0], 15.0)
+    R = Rotation.from_quat(frames[:, :4], scalar_first=True).as_matrix()
+    y, z = R[:, :, 1], R[:, :, 2]
+    np.testing.assert_allclose(np.abs(np.sum(y * axis[pair], axis=1)), 1.0, atol=1e-9)
+    assert np.all(np.degrees(np.arccos(np.clip(-z[:, 2], -1, 1))) <= 15.0 + 1e-9)
+    assert set(range(50)) <= set(pair.tolist())
+    np.testing.assert_allclose(z[pair < 50], np.tile([0.0, 0.0, -1.0], (50, 1)), atol=1e-9)
+    steep = np.abs(axis[:, 2]) > np.sin(np.radians(15.0)) + 1e-6  # down is > 15 deg off
+    assert not set(np.flatnonzero(steep).tolist()) & set(pair.tolist())
