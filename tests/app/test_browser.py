@@ -14,7 +14,7 @@ import io
 import json
 import re
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,20 +25,22 @@ import viser.transforms as vtf
 from app.catalog import REPO_ROOT, example_dirs
 from app.jobs import pipeline_function
 
+from ._browser import (
+    ARGS,
+    CHROMIUM,
+    VIEWPORT,
+    choose,
+    control,
+    set_number,
+    set_slider,
+    slider_thumb,
+    task_json,
+    wait_for,
+)
 from ._fixture import build_task
 from .conftest import free_port
 
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 SHOTS = REPO_ROOT / "docs" / "screenshots"
-VIEWPORT = {"width": 1000, "height": 680}
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -51,49 +53,6 @@ if not CHROMIUM.exists():
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 
 
-def wait_for(predicate: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def row(page: Any, label: str) -> Any:
-    """The visible viser row whose label is ``label`` (label and input sit side by side)."""
-    lab = (
-        page.locator("label")
-        .filter(has_text=re.compile(rf"^{re.escape(label)}$"))
-        .filter(visible=True)
-        .first
-    )
-    return lab.locator("xpath=../../..")
-
-
-def control(page: Any, label: str) -> Any:
-    """The row's input (text, number, dropdown); sliders: see :func:`slider_thumb`."""
-    return row(page, label).locator("input:not([type=hidden])").first
-
-
-def slider_thumb(page: Any, label: str) -> Any:
-    return row(page, label).locator("[role=slider]")
-
-
-def choose(page: Any, label: str, option: str) -> None:
-    """Pick ``option`` in a viser dropdown (a Mantine combobox)."""
-    control(page, label).click()
-    page.get_by_role("option", name=option, exact=True).click()
-
-
-def set_slider(page: Any, label: str, value: float) -> None:
-    # Not the arrow keys: the 3D view also listens to them and would move the camera.
-    box = control(page, label)  # the number box next to the slider
-    box.fill(str(value))
-    box.press("Enter")
-
-
 def steady_camera(
     client: Any, position: tuple[float, float, float], look_at: tuple[float, float, float]
 ) -> None:
@@ -101,12 +60,6 @@ def steady_camera(
     client.camera.look_at = look_at
     client.camera.position = position
     time.sleep(1.0)
-
-
-def set_number(page: Any, label: str, value: float) -> None:
-    box = control(page, label)
-    box.fill(str(value))
-    box.press("Tab")
 
 
 def screen_of(client: Any, p_world: np.ndarray) -> tuple[float, float]:
@@ -171,10 +124,6 @@ def photo_zip(tmp: Path) -> Path:
             zf.writestr(f"DCIM/img_{i}.jpg", jpg.tobytes())
         zf.writestr("DCIM/readme.txt", "not a photo")
     return path
-
-
-def task_json(root: Path) -> dict[str, Any]:
-    return json.loads((root / "task.json").read_text())
 
 
 @pytest.fixture(scope="module")

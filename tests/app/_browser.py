@@ -1,0 +1,79 @@
+"""Driving the app in Debian's Chromium with Playwright: the launch flags and the viser widget locators.
+
+Shared by the browser flow test, the load test and the app benchmark. The
+locator helpers only build Playwright locators, so they serve the sync and the
+async API alike; the ones that act (``choose``, ``set_slider``...) are sync.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+VIEWPORT = {"width": 1000, "height": 680}
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def row(page: Any, label: str) -> Any:
+    """The visible viser row whose label is ``label`` (label and input sit side by side)."""
+    lab = (
+        page.locator("label")
+        .filter(has_text=re.compile(rf"^{re.escape(label)}$"))
+        .filter(visible=True)
+        .first
+    )
+    return lab.locator("xpath=../../..")
+
+
+def control(page: Any, label: str) -> Any:
+    """The row's input (text, number, dropdown); sliders: see :func:`slider_thumb`."""
+    return row(page, label).locator("input:not([type=hidden])").first
+
+
+def slider_thumb(page: Any, label: str) -> Any:
+    return row(page, label).locator("[role=slider]")
+
+
+def choose(page: Any, label: str, option: str) -> None:
+    """Pick ``option`` in a viser dropdown (a Mantine combobox)."""
+    control(page, label).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def set_slider(page: Any, label: str, value: float) -> None:
+    # Not the arrow keys: the 3D view also listens to them and would move the camera.
+    box = control(page, label)  # the number box next to the slider
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def set_number(page: Any, label: str, value: float) -> None:
+    box = control(page, label)
+    box.fill(str(value))
+    box.press("Tab")
+
+
+def task_json(root: Path) -> dict[str, Any]:
+    return json.loads((root / "task.json").read_text())
