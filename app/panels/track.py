@@ -565,9 +565,11 @@ class TrackPanel(Panel):
         name = str(self.part_dropdown.value)
         start, stop = int(self.bad_start.value), int(self.bad_stop.value)
         stop = min(stop, self.data.frames)
-        bad = BadRange(part=name, frames=FrameRange(start=start, stop=stop))
 
         def change(task: Any) -> None:
+            # Built inside the edit, so a Stop not after Start is a one-line "invalid edit" in
+            # the panel (TaskState.edit turns the ValueError into an R2R2RError), not a traceback.
+            bad = BadRange(part=name, frames=FrameRange(start=start, stop=stop))
             task.track.bad = [*task.track.bad, bad]
 
         self.edit(change)
