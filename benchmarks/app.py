@@ -9,11 +9,20 @@ thread pool. Measured: from that message to the updated part poses flushed
 to the socket (target <= 50 ms), and, for information, to the demo-video
 frame with outlines being sent (done off the GUI threads).
 
-Run: .venv/bin/python benchmarks/app.py
+With ``--load``: three browser clients (contexts of one headless Chromium)
+scrub and edit one task at once for ``--seconds`` (60) while a generation
+runs through the Generate button (``tests/app/_load.py``, also run by
+``tests/app/test_load.py``): scrub latency per client (server side, against
+the same 50 ms bound, and in the page: input to the frame's image shown),
+edits made against edits found saved in task.json, exceptions in the
+server log.
+
+Run: .venv/bin/python benchmarks/app.py [--load [--seconds 60]]
 """
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import os
 import shutil
@@ -40,7 +49,31 @@ FRAMES, PARTS, MOVES = 300, 3, 150
 TARGET_MS = 50.0
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Benchmark of the authoring app.")
+    parser.add_argument(
+        "--load", action="store_true", help="three browsers scrubbing and editing at once"
+    )
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the load run")
+    args = parser.parse_args(argv)
+    return load(args.seconds) if args.load else scrubbing()
+
+
+def load(seconds: float) -> int:
+    """Three browser clients on one task while a generation runs; prints the load figures."""
+    from tests.app._load import run_load
+
+    tmp = Path(tempfile.mkdtemp(prefix="r2r2r-bench-app-load-"))
+    try:
+        result = run_load(tmp, seconds=seconds)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(result.summary())
+    return 0 if not result.failures() else 1
+
+
+def scrubbing() -> int:
+    """One browser connected; the slider moved through viser's own handler; prints the latencies."""
     tmp = Path(tempfile.mkdtemp(prefix="r2r2r-bench-app-"))
     try:
         t0 = time.perf_counter()

@@ -47,11 +47,14 @@ def build_task(
     fps: float = 30.0,
     plans: int = 0,
     plan_steps: int = 12,
+    frame_code: bool = False,
 ) -> Workspace:
     """Write a task with reconstruct and track outputs (and their manifests) into ``root``.
 
     With ``plans > 0`` it also writes that many Panda episodes (``plans/``, the
-    last one rejected) so the preview, generate and export can run.
+    last one rejected) so the preview, generate and export can run. With
+    ``frame_code`` each video frame carries its index as black and white cells
+    along the top (:func:`draw_frame_code`), so a browser can tell which frame it shows.
     """
     ws = Workspace.create(root, Task(name=name, instruction="move the boxes"), exist_ok=True)
     rng = np.random.default_rng(0)
@@ -200,12 +203,33 @@ def build_task(
                 img, (10 + f % (width - 40), 60), (40 + f % (width - 40), 90), (0, 200, 255), -1
             )
             cv2.putText(img, str(f), (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2)
+            if frame_code:
+                draw_frame_code(img, f)
             writer.write(img)
         writer.release()
     write_manifest(ws, "track", inputs_digest(ws, "track"))
     if plans:
         write_plans(ws, plans, plan_steps, T[0])
     return ws
+
+
+CODE_CELLS = 12
+"""Cells of the frame code: white, black (sync), 9 bits of the index (MSB first), even parity."""
+
+
+def draw_frame_code(img: np.ndarray, frame: int) -> None:
+    """Paint ``frame`` (0..511) into the top tenth of ``img`` as :data:`CODE_CELLS` black/white cells.
+
+    Big flat cells survive the mp4 and JPEG round trips; the sync pair and the
+    parity bit let a reader reject anything else (another image, a half-drawn one).
+    """
+    assert 0 <= frame < 512
+    bits = [(frame >> (8 - i)) & 1 for i in range(9)]
+    cells = [1, 0, *bits, sum(bits) % 2]
+    h, w = img.shape[:2]
+    for i, bit in enumerate(cells):
+        x0, x1 = i * w // CODE_CELLS, (i + 1) * w // CODE_CELLS
+        img[: max(2, h // 10), x0:x1] = 255 if bit else 0
 
 
 def write_plans(ws: Workspace, count: int, steps: int, T_world_part0: np.ndarray) -> None:
