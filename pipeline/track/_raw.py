@@ -26,7 +26,7 @@ from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-5+table"
+RAW_VERSION = "track-raw-6"
 CALIBRATION_FRAMES = 8
 
 

@@ -66,7 +66,19 @@ def detect_features(
     if desc is None or not kps:
         return Features(np.zeros((0, 2), np.float32), np.zeros((0, 128), np.float32))
     xy = np.array([k.pt for k in kps], dtype=np.float32)
-    return Features(xy, np.asarray(desc, dtype=np.float32))
+    return Features(xy, root_sift(desc))
+
+
+def root_sift(descriptors: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    """OpenCV SIFT descriptors ``(N, 128)`` in COLMAP's form: RootSIFT, scaled as its uint8.
+
+    The scan's descriptors (``features.npz``) come from pycolmap, whose SIFT is L1-root
+    normalised and stored as ``min(255, 512 d)``; matching OpenCV's L2-normalised ones
+    against them compares two different spaces.
+    """
+    d = np.asarray(descriptors, np.float32)
+    d = np.sqrt(d / np.maximum(d.sum(axis=1, keepdims=True), 1e-12))
+    return np.minimum(np.round(512.0 * d), 255.0).astype(np.float32)
 
 
 def to_matrix(rvec: npt.ArrayLike, tvec: npt.ArrayLike) -> F64:

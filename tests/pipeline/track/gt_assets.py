@@ -23,6 +23,7 @@ import trimesh
 
 from pipeline.geometry import as_matrix, pose
 from pipeline.task import Workspace, inputs_digest, write_manifest
+from pipeline.track.initialise import root_sift
 
 TABLE_HALF = (0.75, 0.55)  # the synthetic table top (pipeline.synthetic._scene), z = 0
 
@@ -105,7 +106,7 @@ def build_gt_assets(ws: Workspace, *, sift_features: int = 2500) -> None:
         gid = hit["geometry_ids"].numpy().astype(np.int64)
         ok = np.isfinite(t)
         xyz.append(T_wc[:3, 3] + dirs[ok] * t[ok, None])
-        desc.append(np.clip(np.round(d[ok]), 0, 255).astype(np.uint8))
+        desc.append(root_sift(d[ok]).astype(np.uint8))  # stored as pycolmap stores them
         label.append(np.array([geometry_part[int(g)] for g in gid[ok]], np.int32))
         images.append(
             {

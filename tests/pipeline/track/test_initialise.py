@@ -72,3 +72,36 @@ def test_matching_survives_duplicate_scan_points_and_finds_the_part() -> None:
     fits = initialise_parts(frame, matcher, K, [0, -1])
     assert 0 in fits and -1 not in fits
     assert np.linalg.norm(fits[0].T_cam_part[:3, 3] - T[:3, 3]) < 1e-3
+
+
+def _correct_matches(query_xy, query_desc, train_xy, train_desc) -> int:
+    """Ratio-test matches (0.8) that land within 1.5 px of the query keypoint."""
+    import cv2
+
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(
+        np.asarray(query_desc, np.float32), np.asarray(train_desc, np.float32), k=2
+    )
+    good = [m[0] for m in knn if len(m) == 2 and m[0].distance < 0.8 * m[1].distance]
+    return sum(int(np.linalg.norm(query_xy[m.queryIdx] - train_xy[m.trainIdx]) < 1.5) for m in good)
+
+
+def test_frame_descriptors_match_the_scans_colmap_descriptors() -> None:
+    """OpenCV SIFT of a scan photo, as root_sift gives it, matches pycolmap's SIFT of it."""
+    import cv2
+    import pycolmap
+
+    from pipeline.synthetic import build_example
+    from pipeline.track.initialise import root_sift
+
+    photo = sorted((build_example("pick_toy", size="small").root / "inputs" / "scan").iterdir())[0]
+    gray = np.asarray(cv2.imread(str(photo), cv2.IMREAD_GRAYSCALE), np.uint8)
+    kp, desc = pycolmap.Sift(device=pycolmap.Device.cpu).extract(gray.astype(np.float32) / 255.0)
+    colmap_xy = np.asarray(kp)[:, :2] - 0.5  # COLMAP's pixel centres are at +0.5
+    colmap_desc = np.minimum(np.round(512.0 * np.asarray(desc)), 255.0)  # as stored (uint8)
+    kps, cv_desc = cv2.SIFT.create(nfeatures=2000).detectAndCompute(gray, None)
+    cv_xy = np.array([k.pt for k in kps], np.float32)
+    plain = _correct_matches(cv_xy, cv_desc, colmap_xy, colmap_desc)
+    rooted = _correct_matches(cv_xy, root_sift(cv_desc), colmap_xy, colmap_desc)
+    # On this photo: 326 of 364 OpenCV keypoints matched right against 269 without root_sift.
+    assert rooted > 1.1 * plain and rooted > 0.8 * len(cv_xy)
+    assert np.allclose(np.linalg.norm(root_sift(cv_desc[:50]) / 512.0, axis=1), 1.0, atol=0.05)
