@@ -46,9 +46,7 @@ SKIP_SKIN = True
 SKIN_LO = np.array([0, 140, 90], np.uint8)  # YCrCb
 SKIN_HI = np.array([255, 175, 125], np.uint8)
 SIFT_CONTRAST = 0.02
-BELOW_TABLE_M = (
-    0.01  # a pose putting a part deeper than this (or 10% of its size) into the table is false
-)
+BELOW_TABLE_M = 0.03  # a pose sinking a part deeper (or 25% of its size) into the table is false
 
 
 @dataclass(frozen=True)
@@ -317,13 +315,33 @@ class Tracker:
         longest = min(self.tracks[i].lost for i in lost) if lost else 0
         return self.settings.redetect_every * min(8, 2 ** max(0, longest // 10))
 
+    def _sink(self, i: int, T_cam_part: F64) -> float:
+        """How deep (m, > 0) ``T_cam_part`` puts part ``i``'s lowest point under the table."""
+        assert self.T_world_cam is not None
+        M = self.T_world_cam @ T_cam_part
+        return float(-(self._hull[i] @ M[2, :3] + M[2, 3]).min())
+
+    def _reanchor_on_table(
+        self, gray: npt.NDArray[np.uint8], i: int, T_cam_part: F64, obs: dict[int, Observation]
+    ) -> Observation | None:
+        """Re-match part ``i`` around its pose lifted onto the table (a part sinking is being set
+        down, most often); the re-matched pose if it stands on the table, else None (a loss)."""
+        assert self.T_world_cam is not None
+        lift = np.eye(4)
+        lift[2, 3] = self._sink(i, T_cam_part)
+        prior = np.linalg.inv(self.T_world_cam) @ lift @ self.T_world_cam @ T_cam_part
+        fit = self._anchor_roi(gray, i, prior)
+        if fit is None or self._below_table(i, fit.T_cam_part):
+            return None
+        obs.pop(i, None)  # the sunk pose is no reference for the jump test
+        self._adopt(i, fit, obs)
+        return obs.get(i)
+
     def _below_table(self, i: int, T_cam_part: F64) -> bool:
         """Whether ``T_cam_part`` sinks part ``i`` into the table (never when the table is unknown)."""
         if self.T_world_cam is None or len(self._hull[i]) == 0:
             return False
-        M = self.T_world_cam @ T_cam_part
-        z = self._hull[i] @ M[2, :3] + M[2, 3]
-        return bool(z.min() < -max(BELOW_TABLE_M, 0.1 * self.scene.parts[i].size))
+        return self._sink(i, T_cam_part) > max(BELOW_TABLE_M, 0.25 * self.scene.parts[i].size)
 
     def step(
         self, gray: npt.NDArray[np.uint8], bgr: npt.NDArray[np.uint8] | None = None
@@ -358,8 +376,7 @@ class Tracker:
         for i, t in self.tracks.items():
             o = obs.get(i)
             if o is not None and o.T_cam_part is not None and self._below_table(i, o.T_cam_part):
-                o = None
-                t.points, t.xy = t.points[:0], t.xy[:0]  # they drifted with the false pose
+                o = self._reanchor_on_table(gray, i, o.T_cam_part, obs)
             if o is not None and o.T_cam_part is not None:
                 t.T_prev, t.T, t.lost = t.T, o.T_cam_part, 0
             else:
