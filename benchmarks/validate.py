@@ -49,6 +49,8 @@ def _generate(root: Path, name: str, episodes: int, size: int) -> Path:
     task.plan.episodes = max(episodes, round(episodes * PLAN_MARGIN))
     task.generate.episodes = episodes
     task.render.width = task.render.height = size
+    if task.bimanual:
+        task.plan.robot.name = "aloha"  # as `r2r2r plan --robot aloha` saves it
     ws.save(task)
     run_plan(ws)
     run_generate(ws)

@@ -169,10 +169,11 @@ class TaskPicker:
         state = self.app.state
         if state is None:
             return
-        text = str(self.instruction.value)
 
         def change(task: Any) -> None:
-            task.instruction = text
+            # Read under the task lock: a value read before it could be an older prefix
+            # of what the user typed, saved after a newer one.
+            task.instruction = str(self.instruction.value)
 
         state.edit(change, source="tasks")
 
