@@ -42,6 +42,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from viser import _messages
 
 from app.server import App, AppConfig
+from tests.app._browser import ARGS as CHROMIUM_ARGS
+from tests.app._browser import CHROMIUM
 from tests.app._fixture import build_task
 from tests.app.conftest import free_port
 
@@ -156,8 +158,8 @@ def scrubbing() -> int:
 
 def _connect_browser(url: str):
     """A headless Chromium on the app, so messages really go out; returns a closer (or None)."""
-    if not Path("/usr/bin/chromium").exists():
-        print("(no /usr/bin/chromium: measuring without a connected browser)")
+    if not CHROMIUM.exists():
+        print(f"(no {CHROMIUM}: measuring without a connected browser)")
         return None
     from playwright.sync_api import sync_playwright
 
@@ -167,16 +169,7 @@ def _connect_browser(url: str):
     def run() -> None:
         with sync_playwright() as pw:
             browser = pw.chromium.launch(
-                executable_path="/usr/bin/chromium",
-                headless=True,
-                args=[
-                    "--no-sandbox",
-                    "--disable-gpu",
-                    "--disable-background-networking",
-                    "--disable-component-update",
-                    "--disable-sync",
-                    "--no-first-run",
-                ],
+                executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
             )
             page = browser.new_page(viewport={"width": 1000, "height": 680})
             page.goto(url)
