@@ -7,8 +7,10 @@ prediction as prior, so points the hand covers or drags along fall out as
 outliers. Every few frames, and whenever a part is lost or thin on points,
 SIFT features are re-matched to the scan's 3D points (:mod:`.initialise`):
 that re-anchors the track (no drift) and re-detects lost parts. When the
-table is known, a pose that sinks a part into it is physically impossible and
-counts as a loss, so a drifting track ends instead of going on under the table.
+table is known, a pose that sinks a part into it is physically impossible: the
+part is re-matched around that pose lifted onto the table (it is most often
+being set down), and counts as lost when that fails, so a drifting track ends
+instead of going on under the table.
 """
 
 from __future__ import annotations
@@ -109,12 +111,14 @@ class Tracker:
         settings: TrackerSettings | None = None,
         T_cam_world: F64 | None = None,
     ) -> None:
-        """Args:
-        scene: The parts to track.
-        K: ``(3, 3)`` demo camera intrinsics.
-        settings: Tracker knobs.
-        T_cam_world: ``(4, 4)`` the table (world) frame in the camera, when known: poses
-            below the table are then rejected.
+        """Set up matchers and per-part state.
+
+        Args:
+            scene: The parts to track.
+            K: ``(3, 3)`` demo camera intrinsics.
+            settings: Tracker knobs.
+            T_cam_world: ``(4, 4)`` the table (world) frame in the camera, when known: poses
+                below the table are then re-matched or rejected.
         """
         self.scene = scene
         self.K = K
