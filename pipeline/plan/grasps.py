@@ -450,10 +450,10 @@ def sample_grasps(
         frames = grasp_frames(contacts, ROLLS)
         pair = np.repeat(np.arange(len(contacts)), ROLLS)
     score = fingertip_distance(contacts, tips)[pair]
+    approach = Rotation.from_quat(frames[:, :4], scalar_first=True).apply([0.0, 0.0, 1.0])
     if preferred_approach is not None:
         pref = np.asarray(preferred_approach, np.float64)
         pref = pref / np.linalg.norm(pref)
-        approach = Rotation.from_quat(frames[:, :4], scalar_first=True).apply([0.0, 0.0, 1.0])
         score = score + APPROACH_WEIGHT_M * (1.0 - approach @ pref)
     points = np.asarray(
         trimesh.sample.sample_surface(mesh, 1500, seed=int(rng.integers(0, 2**31 - 1)))[0]
@@ -463,7 +463,6 @@ def sample_grasps(
 
     kept: list[Grasp] = []
     backup: list[Grasp] = []  # clear of the part and the table, not of the other objects
-    approach = Rotation.from_quat(frames[:, :4], scalar_first=True).apply([0.0, 0.0, 1.0])
     cos_spread = np.cos(np.radians(SPREAD_DEG))
     per_direction = max(2, k // 4)  # kept near one approach before other approaches are sought
     kept_dirs: list[FloatArray] = []
@@ -501,8 +500,8 @@ def sample_grasps(
             break
         check(i)
     # The other objects are checked along the demo's path only; the IK checks the real one.
-    chosen = spread_approaches(kept, k)
-    return chosen + spread_approaches(backup, k - len(chosen))
+    chosen = spread_approaches(sorted(kept, key=lambda g: g.score), k)
+    return chosen + spread_approaches(sorted(backup, key=lambda g: g.score), k - len(chosen))
 
 
 def spread_approaches(ranked: Sequence[Grasp], k: int, min_deg: float = SPREAD_DEG) -> list[Grasp]:
