@@ -36,8 +36,9 @@ def lerobot_dataset_class() -> type[LeRobotDataset]:
 def rgb_encoder(codec: str) -> RGBEncoderConfig:
     """LeRobot's encoder settings for the dataset's camera videos.
 
-    ``"h264"`` (libx264, ``veryfast``, CRF 23) encodes about 3x faster than SVT-AV1 at
-    224x224 on a CPU, which is what generation on a laptop is bound by; ``"av1"`` is
+    ``"h264"`` (libx264, ``veryfast``, CRF 23) encodes about 2x faster than SVT-AV1 at
+    224x224 on a CPU (the writer's time per episode halves), which is what generation on a
+    laptop is bound by; ``"av1"`` is
     LeRobot's own default (smaller files). Both keep LeRobot's 2-frame GOP for random access.
     """
     from lerobot.configs.video import RGBEncoderConfig

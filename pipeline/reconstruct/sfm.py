@@ -153,7 +153,7 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         raise R2R2RError("reconstruction cancelled")
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = -1
-    # Seeded RANSAC everywhere: the same scan gives the same model run after run.
+    # Seeded RANSAC: less run-to-run variation (multi-threaded bundle adjustment still varies).
     pycolmap.set_random_seed(0)
     verify = pycolmap.TwoViewGeometryOptions()
     verify.ransac.random_seed = 0

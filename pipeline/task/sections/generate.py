@@ -16,7 +16,7 @@ class GenerateSettings(StrictModel):
     default) means a killed run loses no finished episode; larger values write faster
     and a killed run redoes at most that many minus one.
 
-    ``video_codec``: the camera videos' codec: ``"h264"`` (the default: about 3x faster to
+    ``video_codec``: the camera videos' codec: ``"h264"`` (the default: about 2x faster to
     encode on a CPU) or ``"av1"`` (LeRobot's default, smaller files).
     """
 
