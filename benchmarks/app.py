@@ -41,11 +41,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from viser import _messages
 
-from app.server import App, AppConfig
+from app.server import App
 from tests.app._browser import ARGS as CHROMIUM_ARGS
 from tests.app._browser import CHROMIUM
 from tests.app._fixture import build_task
-from tests.app.conftest import free_port
+from tests.app.conftest import app_config
 
 FRAMES, PARTS, MOVES = 300, 3, 150
 TARGET_MS = 50.0
@@ -85,12 +85,7 @@ def scrubbing() -> int:
         print(
             f"fixture: {FRAMES} frames, {PARTS} parts, 640x480 video in {time.perf_counter() - t0:.1f} s"
         )
-        app = App(
-            AppConfig(
-                port=free_port(), tasks_dir=tmp / "tasks", state_dir=tmp / "state", example_roots=()
-            ),
-            task=ws.root,
-        )
+        app = App(app_config(tmp), task=ws.root)
         browser = None
         try:
             browser = _connect_browser(app.url)

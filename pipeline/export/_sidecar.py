@@ -27,6 +27,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict
 
 from ..task._atomic import write_bytes_atomic, write_text_atomic
+from .episode import VideoCodec
 
 META_JSON = "meta/r2r2r.json"
 EPISODES_JSONL = "meta/r2r2r_episodes.jsonl"
@@ -75,7 +76,7 @@ class DatasetRecord(_Model):
     action: Literal["joint", "eef_absolute", "eef_delta"]
     action_names: list[str]
     kinematics: dict[str, Any] | None = None
-    video_codec: Literal["h264", "av1"] = "av1"  # datasets written before the option had AV1
+    video_codec: VideoCodec = "av1"  # datasets written before the option had AV1
 
 
 class Checkpoint(_Model):

@@ -45,12 +45,12 @@ from typing import Any
 import numpy as np
 from viser import _messages
 
-from app.server import App, AppConfig
+from app.server import App
 from pipeline.task import Task
 
 from ._browser import ARGS, CHROMIUM, control
 from ._fixture import CODE_CELLS, build_task
-from .conftest import free_port
+from .conftest import app_config
 
 CLIENTS = 3
 FRAMES = 120
@@ -840,16 +840,7 @@ def run_load(root: Path, *, seconds: float = 60.0, seed: int = 0) -> LoadResult:
     log_path = root / "server.log"
     cpu: list[CpuShare] = []
     with cpu_share(cpu), server_log(log_path):
-        app = App(
-            AppConfig(
-                port=free_port(),
-                tasks_dir=root / "tasks",
-                state_dir=root / "state",
-                example_roots=(),
-                poll_s=0.2,
-            ),
-            task=task_root,
-        )
+        app = App(app_config(root, poll_s=0.2), task=task_root)
         try:
             _instrument(app, rec)
             clients, runs, inconsistencies = asyncio.run(_drive(app, seconds, seed))

@@ -6,6 +6,7 @@ import os
 import socket
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -18,6 +19,19 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def app_config(root: Path, **overrides: Any) -> Any:
+    """An ``AppConfig`` on a free port with its tasks and state under ``root``, no examples."""
+    from app.server import AppConfig
+
+    return AppConfig(
+        port=free_port(),
+        tasks_dir=root / "tasks",
+        state_dir=root / "state",
+        example_roots=(),
+        **overrides,
+    )
+
+
 @pytest.fixture(scope="module")
 def app_dirs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("app")
@@ -25,20 +39,11 @@ def app_dirs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def running_app(app_dirs: Path) -> Iterator[object]:
-    from app.server import App, AppConfig
+    from app.server import App
 
     from ._fixture import build_task
 
     ws = build_task(app_dirs / "fixture", frames=40)
-    app = App(
-        AppConfig(
-            port=free_port(),
-            tasks_dir=app_dirs / "tasks",
-            state_dir=app_dirs / "state",
-            example_roots=(),
-            poll_s=0.1,
-        ),
-        task=ws.root,
-    )
+    app = App(app_config(app_dirs, poll_s=0.1), task=ws.root)
     yield app
     app.close()

@@ -253,19 +253,10 @@ def test_sampled_placements_are_the_planners(running_app: App) -> None:
 
 
 def test_restart_reopens_the_last_task(running_app: App, app_dirs: Any) -> None:
-    from app.server import AppConfig
-
-    from .conftest import free_port
+    from .conftest import app_config
 
     assert running_app.state is not None
-    again = App(
-        AppConfig(
-            port=free_port(),
-            tasks_dir=app_dirs / "tasks",
-            state_dir=app_dirs / "state",
-            example_roots=(),
-        )
-    )
+    again = App(app_config(app_dirs))
     try:
         assert again.state is not None and again.state.ws.root == running_app.state.ws.root
         track_panel: Any = again.panels["track"]
