@@ -6,10 +6,11 @@ so a dataset that is not on disk fails at once instead of being fetched.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import warnings
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 # SVT-AV1 (LeRobot's default codec) prints its configuration to stderr at level 3.
@@ -28,6 +29,9 @@ def lerobot_dataset_class() -> type[LeRobotDataset]:
     import av
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from . import _image_stats
+
+    _image_stats.install()  # about 10x cheaper image statistics, the same values
     av.logging.set_libav_level(av.logging.ERROR)  # lerobot restores the printing callback
     logging.getLogger("libav").setLevel(logging.ERROR)
     return LeRobotDataset
@@ -36,18 +40,30 @@ def lerobot_dataset_class() -> type[LeRobotDataset]:
 def rgb_encoder(codec: str) -> RGBEncoderConfig:
     """LeRobot's encoder settings for the dataset's camera videos.
 
-    ``"h264"`` (libx264, ``veryfast``, CRF 23) encodes about 2x faster than SVT-AV1 at
-    224x224 on a CPU (the writer's time per episode halves), which is what generation on a
-    laptop is bound by; ``"av1"`` is
-    LeRobot's own default (smaller files). Both keep LeRobot's 2-frame GOP for random access.
+    ``"h264"`` is libx264 ``ultrafast`` at CRF 23: at 224x224 on a CPU it encodes a frame
+    in about 0.3 ms against 0.7 ms for ``veryfast`` (and several times faster than SVT-AV1),
+    at the same fidelity (about 37 dB PSNR on rendered frames) in files about 1.8x larger;
+    generation on a laptop is bound by the CPU. ``"av1"`` is LeRobot's own default
+    (smallest files). Both keep LeRobot's 2-frame GOP for random access.
     """
     from lerobot.configs.video import RGBEncoderConfig
 
     if codec == "h264":
-        return RGBEncoderConfig(vcodec="h264", preset="veryfast", crf=23, g=2)
+        return RGBEncoderConfig(vcodec="h264", preset="ultrafast", crf=23, g=2)
     if codec == "av1":
         return RGBEncoderConfig()
     raise ValueError(f"unknown video codec {codec!r}; use 'h264' or 'av1'")
+
+
+def encoder_settings(codec: str) -> dict[str, Any]:
+    """The encoder settings of ``codec`` as JSON values (a resumed dataset must match them).
+
+    Videos of one camera are concatenated into shared files, so every episode in them must
+    come from the same encoder settings.
+    """
+    return {
+        k: v for k, v in dataclasses.asdict(rgb_encoder(codec)).items() if not k.startswith("_")
+    }
 
 
 def repo_id_for(name: str) -> str:

@@ -77,6 +77,7 @@ class DatasetRecord(_Model):
     action_names: list[str]
     kinematics: dict[str, Any] | None = None
     video_codec: VideoCodec = "av1"  # datasets written before the option had AV1
+    video_encoder: dict[str, Any] | None = None  # LeRobot's RGBEncoderConfig fields
 
 
 class Checkpoint(_Model):

@@ -21,6 +21,7 @@ import contextlib
 import os
 import shutil
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
@@ -31,7 +32,7 @@ import numpy as np
 from ..errors import R2R2RError
 from ..task import Workspace
 from . import _sidecar as sc
-from ._lerobot import lerobot_dataset_class, repo_id_for, rgb_encoder
+from ._lerobot import encoder_settings, lerobot_dataset_class, repo_id_for, rgb_encoder
 from .action import (
     action_names,
     compute_actions,
@@ -143,6 +144,7 @@ def _record_for(spec: DatasetSpec) -> sc.DatasetRecord:
         action_names=action_names(spec),
         kinematics=None if spec.kinematics is None else spec.kinematics.to_json(),
         video_codec=spec.video_codec,
+        video_encoder=encoder_settings(spec.video_codec),
     )
 
 
@@ -157,6 +159,7 @@ _SCHEMA_FIELDS = (
     "action",
     "action_names",
     "video_codec",
+    "video_encoder",
 )
 
 
@@ -223,6 +226,8 @@ class DatasetWriter:
         self._episodes = 0
         self._frames = 0
         self._seconds = 0.0
+        self._cache = ws.cache_dir / "hf-datasets"
+        shutil.rmtree(self._cache, ignore_errors=True)
 
     # ------------------------------------------------------------------ opening
 
@@ -315,6 +320,8 @@ class DatasetWriter:
         kwargs: dict[str, Any] = {
             "streaming_encoding": True,
             "encoder_queue_maxsize": 1 << 20,
+            # One thread per camera's encoder: the render workers already fill the cores.
+            "encoder_threads": 1,
             "rgb_encoder": rgb_encoder(self.spec.video_codec),
         }
         repo_id = repo_id_for(self.ws.root.name)
@@ -332,7 +339,8 @@ class DatasetWriter:
             sc.write_dataset_record(self.root, _record_for(self.spec))
             self._created = True
         else:
-            self._ds = cls.resume(repo_id, root=self.root, **kwargs)
+            with _datasets_cache(self._cache):
+                self._ds = cls.resume(repo_id, root=self.root, **kwargs)
         return self._ds
 
     def write_episode(self, ep: RenderedEpisode, *, physics: PhysicsResult | None = None) -> None:
@@ -464,6 +472,8 @@ class DatasetWriter:
                 self._ds = ds
                 self._abandon_session()
                 raise
+        # The closed session's metadata cache is dead weight; the next resume builds its own.
+        shutil.rmtree(self._cache, ignore_errors=True)
         if self._created:
             sc.write_checkpoint(self.root, self._records, closed=closed)
         self._committed = len(self._records)
@@ -494,6 +504,26 @@ class DatasetWriter:
         shutil.rmtree(old, ignore_errors=True)
         self._seconds += time.perf_counter() - start
         return final
+
+
+@contextlib.contextmanager
+def _datasets_cache(path: Path) -> Iterator[None]:
+    """Point Hugging Face ``datasets``' cache at ``path`` while LeRobot reloads metadata.
+
+    ``LeRobotDataset.resume`` (run at every checkpoint) loads ``meta/episodes`` through
+    ``Dataset.from_parquet``, which leaves an Arrow copy of it in the global cache
+    (``~/.cache/huggingface/datasets``) each time: one more, and larger, per checkpoint,
+    never removed. Here they go to the task's ``cache/`` and are removed at the next
+    checkpoint.
+    """
+    import datasets.config
+
+    before = datasets.config.HF_DATASETS_CACHE
+    datasets.config.HF_DATASETS_CACHE = path
+    try:
+        yield
+    finally:
+        datasets.config.HF_DATASETS_CACHE = before
 
 
 def _jsonable(value: Any) -> Any:

@@ -16,8 +16,9 @@ class GenerateSettings(StrictModel):
     default) means a killed run loses no finished episode; larger values write faster
     and a killed run redoes at most that many minus one.
 
-    ``video_codec``: the camera videos' codec: ``"h264"`` (the default: about 2x faster to
-    encode on a CPU) or ``"av1"`` (LeRobot's default, smaller files).
+    ``video_codec``: the camera videos' codec: ``"h264"`` (the default: libx264
+    ``ultrafast``, several times faster to encode on a CPU) or ``"av1"`` (LeRobot's
+    default, smaller files).
     """
 
     episodes: Annotated[int, Field(ge=1, le=1_000_000)] = 100

@@ -131,6 +131,42 @@ def test_resume_with_another_schema_is_a_user_error(
         DatasetWriter.open(ws, replace(spec, action="eef_delta"), resume=True)
 
 
+def test_checkpoints_leave_nothing_in_the_global_datasets_cache(
+    tmp_path: Path,
+    spec: DatasetSpec,
+    episodes: list[RenderedEpisode],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Every checkpoint resumes LeRobot, which reloads metadata through ``datasets``' cache."""
+    import datasets.config
+
+    global_cache = tmp_path / "hf-cache"
+    monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", global_cache)
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False, checkpoint_every=1) as w:
+        for ep in episodes:
+            w.write_episode(ep)
+    assert not global_cache.exists() or not any(global_cache.iterdir())
+    assert not (ws.cache_dir / "hf-datasets").exists()
+    assert datasets.config.HF_DATASETS_CACHE == global_cache
+    assert sorted(_by_index(ws.dataset_dir)) == [0, 1, 2]  # (reading uses the global cache)
+
+
+def test_resume_with_other_encoder_settings_is_a_user_error(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    """One camera's episodes share video files, so they must share the encoder's settings."""
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False) as w:
+        w.write_episode(episodes[0])
+    record = sidecar.read_dataset_record(ws.dataset_dir)
+    assert record is not None and record.video_encoder is not None
+    record.video_encoder = {**record.video_encoder, "preset": "veryfast"}
+    sidecar.write_dataset_record(ws.dataset_dir, record)
+    with pytest.raises(R2R2RError, match="video_encoder"):
+        DatasetWriter.open(ws, spec, resume=True)
+
+
 @pytest.mark.parametrize(("codec", "stored"), [("h264", "h264"), ("av1", "av1")])
 def test_camera_videos_use_the_chosen_codec_and_decode(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode], codec: str, stored: str
