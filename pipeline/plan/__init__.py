@@ -31,6 +31,7 @@ if TYPE_CHECKING:
         GripperGeometry,
         antipodal_pairs,
         gripper_geometry,
+        pregrasp_width,
         sample_grasps,
         tcp_pose,
     )
@@ -91,6 +92,7 @@ _WHERE = {
     "path_progress": "interpolate",
     "place": "placement",
     "plan_episode": "episode",
+    "pregrasp_width": "grasps",
     "replay_trajectory": "interpolate",
     "resample_trajectory": "interpolate",
     "robot_from_settings": "robots",
@@ -131,6 +133,7 @@ __all__ = [
     "path_progress",
     "place",
     "plan_episode",
+    "pregrasp_width",
     "replay_trajectory",
     "resample_trajectory",
     "robot_from_settings",

@@ -5,10 +5,12 @@ Phases (``phase`` codes of docs/formats.md "plans/"):
 0. approach: a joint-space swing from home to a lift-over pose above the part
    (solved by IK, so the hand never sweeps through it), down to a pre-grasp pose
    ``PREGRASP_M`` back along the approach axis, then straight in to the grasp;
-   minimum-jerk timing throughout.
+   minimum-jerk timing throughout. The jaws stand at the grasp's pre-grasp
+   opening (``ArmGoal.open_width``: the grasp width plus a clearance a side, the
+   opening its collision check used), arms that hold nothing fully open.
 1. close: the jaws close on the part (``width`` of the grasp).
 2. transport: ``T_world_tcp(t) = T_world_part(t) * T_part_tcp``.
-3. open.
+3. open: back to the pre-grasp opening.
 4. retreat: back along the approach axis, then up.
 
 Every arm of a bimanual robot runs the same timeline, so their grasps and
@@ -61,6 +63,8 @@ class ArmGoal:
         width: Jaw opening while holding (m).
         clear_z: Height (m) of the part and the objects next to it: the lift-over pose
             is ``LIFT_CLEARANCE_M`` above it.
+        open_width: Jaw opening (m) before the grasp and after the release
+            (``grasps.pregrasp_width``); None: the full stroke.
     """
 
     arm: int
@@ -68,6 +72,7 @@ class ArmGoal:
     T_part_tcp: FloatArray
     width: float
     clear_z: float
+    open_width: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,6 +201,9 @@ def _rollout(
         lift[g.arm, 6] += RETREAT_LIFT_M
 
     open_widths = [a.width_open for a in robot.arms]
+    for g in goals:
+        if g.open_width is not None:
+            open_widths[g.arm] = g.open_width
     tracker.set_gripper(open_widths)
     q_home = tracker.robot_qpos()
     if not tracker.solve(hover, active):

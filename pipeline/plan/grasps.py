@@ -12,9 +12,16 @@
    direction), then checked in that order against the gripper's real collision
    geometry (convex hulls of the robot model's geoms with the jaws open): any
    part surface point inside the gripper, or any gripper point below the table,
-   rejects it; one that would hit another object along the demo's path is only
-   kept as a fallback, after every clear one. Near-duplicates are suppressed so
-   the top K differ.
+   rejects it, and so does one that hits the object the part is set down on at
+   the release (whatever else it hits first along the way); one that would hit
+   another object along the demo's path is only kept as a fallback, after every
+   clear one. Near-duplicates are suppressed so the top K differ.
+   The jaws are checked as they stand when the hand comes in: opened to the
+   grasp width plus :data:`JAW_CLEARANCE_M` a side (:func:`pregrasp_width`), not
+   to the full stroke, as a parallel-jaw gripper is commanded before a grasp. A
+   fully open Panda hand (80 mm) puts a finger into the body of a mug as wide as
+   its stroke whenever it pinches the handle; opened 20 mm wider than the
+   handle it fits.
 4. The K kept are spread over approach directions: alternately the best-ranked
    remaining one and the best-ranked one whose approach is at least
    :data:`SPREAD_DEG` from every one kept so far, so a scene where every top-down
@@ -47,6 +54,17 @@ ROLLS = 12  # approach directions tried around each closing axis
 HULL_VERTICES = 48  # per gripper geom; a hull of a subset lies inside the true one
 SPREAD_DEG = 40.0  # approach directions the kept grasps are spread over
 POOL = 3  # collision-free candidates collected per grasp kept, to spread them from
+# Free space a side between each jaw and the part as the hand comes in and leaves: twice the
+# 5 mm the TCP may miss its target by while it touches the part.
+JAW_CLEARANCE_M = 0.01
+OPENING_STEP_M = 0.001  # pre-grasp openings are rounded up to this (one gripper geometry per step)
+
+
+def pregrasp_width(width: float, width_open: float) -> float:
+    """Jaw opening (m) for approaching and releasing a grasp of ``width``: the width plus
+    :data:`JAW_CLEARANCE_M` a side, rounded up to :data:`OPENING_STEP_M`, at most the stroke."""
+    steps = np.ceil((width + 2 * JAW_CLEARANCE_M) / OPENING_STEP_M - 1e-6)
+    return float(min(width_open, steps * OPENING_STEP_M))
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,9 +74,12 @@ class GripperGeometry:
     Attributes:
         points: Per collision geom, ``(V, 3)`` hull vertices.
         planes: Per collision geom, ``(H, 4)`` hull faces ``n . p + d <= 0`` inside.
-        width_open: Jaw opening (m); wider parts cannot be grasped.
+        width_open: Jaw opening (m) of the full stroke; wider parts cannot be grasped.
         jaw_offset: ``ArmSpec.jaw_offset`` (0 for grippers whose jaws close symmetrically).
         jaws: Per geom, whether the gripper joints move it (a jaw or finger).
+        opening: Jaw opening (m) the geoms stand at (0: unknown, taken as ``width_open``).
+        source: The robot and arm it was built from (:func:`gripper_geometry`), which
+            :meth:`for_grasp` re-poses the jaws of; None for a hand-made geometry.
     """
 
     points: tuple[FloatArray, ...]
@@ -66,6 +87,8 @@ class GripperGeometry:
     width_open: float
     jaw_offset: float = 0.0
     jaws: tuple[bool, ...] = ()
+    opening: float = 0.0
+    source: tuple[RobotSpec, ArmSpec] | None = None
 
     def __post_init__(self) -> None:
         lo = [p.min(axis=0) for p in self.points]
@@ -73,6 +96,13 @@ class GripperGeometry:
         object.__setattr__(
             self, "_boxes", (np.array(lo).reshape(-1, 3), np.array(hi).reshape(-1, 3))
         )
+
+    def for_grasp(self, width: float) -> GripperGeometry:
+        """The same gripper with the jaws at :func:`pregrasp_width` for a grasp of ``width``
+        (itself when it has no ``source`` to re-pose the jaws from)."""
+        if self.source is None:
+            return self
+        return gripper_geometry(*self.source, pregrasp_width(width, self.width_open))
 
     @property
     def all_points(self) -> FloatArray:
@@ -175,19 +205,29 @@ def _geom_points(model: mujoco.MjModel, g: int) -> FloatArray:
     return np.zeros((0, 3))
 
 
-@functools.lru_cache(maxsize=8)
-def gripper_geometry(robot: RobotSpec, arm: ArmSpec) -> GripperGeometry:
-    """The hand's collision geoms, jaws open, as convex hulls in the TCP frame.
+def gripper_geometry(
+    robot: RobotSpec, arm: ArmSpec, opening: float | None = None
+) -> GripperGeometry:
+    """The hand's collision geoms, jaws at ``opening`` (m; None: fully open), as convex
+    hulls in the TCP frame.
 
     "The hand" is everything the last arm joint moves (for the Panda: link 7,
     the hand and the fingers), so a grasp that would put the wrist into the
     part or the table is rejected too.
     """
+    width = float(
+        arm.width_open if opening is None else np.clip(opening, arm.width_closed, arm.width_open)
+    )
+    return _gripper_geometry(robot, arm, round(width, 6))
+
+
+@functools.lru_cache(maxsize=256)
+def _gripper_geometry(robot: RobotSpec, arm: ArmSpec, opening: float) -> GripperGeometry:
     model = kinematic_model(robot)
     data = mujoco.MjData(model)
     data.qpos[:] = robot.home
     if arm.gripper_joints:
-        data.qpos[robot.joint_index(arm.gripper_joints)] = arm.gripper_open
+        data.qpos[robot.joint_index(arm.gripper_joints)] = arm.gripper_qpos(opening)
     mujoco.mj_kinematics(model, data)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, arm.tcp_site)
     x_tcp, R_tcp = data.site_xpos[site], data.site_xmat[site].reshape(3, 3)
@@ -215,7 +255,13 @@ def gripper_geometry(robot: RobotSpec, arm: ArmSpec) -> GripperGeometry:
         planes.append(np.unique(np.round(hull.equations, 9), axis=0))
         jaws.append(_moved_by(model, int(model.geom_bodyid[g]), jaw_bodies))
     return GripperGeometry(
-        tuple(points), tuple(planes), float(arm.width_open), float(arm.jaw_offset), tuple(jaws)
+        tuple(points),
+        tuple(planes),
+        float(arm.width_open),
+        float(arm.jaw_offset),
+        tuple(jaws),
+        opening,
+        (robot, arm),
     )
 
 
@@ -380,7 +426,8 @@ def gripper_hits(
 
     Reasons: ``"part"``, ``"table"``, ``"object"`` (another object somewhere along the demo's
     path, which other placements may avoid) or ``"set_down"`` (the object the part is set
-    down on, at the release: no placement avoids it).
+    down on, at the release: no placement avoids it). A grasp that hits both another
+    object on the way and the set-down object at the release is ``"set_down"``.
 
     Args:
         gripper: The open gripper.
@@ -393,16 +440,22 @@ def gripper_hits(
     if gripper.contains(_to_local(M_part_tcp, part_points)).any():
         return "part"
     tcp_points = gripper.all_points
-    for where in around:
+    hit_object = False
+    # The set-down poses first: a hit there rules the grasp out, one elsewhere only demotes it.
+    for where in sorted(around, key=lambda w: not w.set_down):
         M = as_matrix(where.T_world_part) @ M_part_tcp
         if np.min(tcp_points @ M[2, :3] + M[2, 3]) < 0.0:
             return "table"
+        if hit_object and not where.set_down:
+            continue
         if (
             len(where.obstacles)
             and gripper.contains(_to_local(M, where.obstacles), jaws=where.open_jaws).any()
         ):
-            return "set_down" if where.set_down else "object"
-    return None
+            if where.set_down:
+                return "set_down"
+            hit_object = True
+    return "object" if hit_object else None
 
 
 def _to_local(M_a_b: FloatArray, p_a: FloatArray) -> FloatArray:
@@ -429,7 +482,8 @@ def sample_grasps(
     Args:
         part: Part id.
         mesh: Its coarse grasp mesh (part frame).
-        gripper: The gripper that will hold it.
+        gripper: The gripper that will hold it; each candidate is checked with the jaws
+            at its :func:`pregrasp_width` (:meth:`GripperGeometry.for_grasp`).
         rng: Random generator (deterministic per task seed).
         k: How many to keep.
         tips: ``(2, 3)`` demo thumb and index tips in the part frame at the grasp, if known.
@@ -479,7 +533,12 @@ def sample_grasps(
         ):
             return
         checks += 1
-        why = gripper_hits(gripper, tcp_pose(T, widths[i], gripper.jaw_offset), points, around)
+        why = gripper_hits(
+            gripper.for_grasp(float(widths[i])),
+            tcp_pose(T, widths[i], gripper.jaw_offset),
+            points,
+            around,
+        )
         grasp = Grasp(part, tuple(float(v) for v in T), float(widths[i]), float(score[i]))
         if why is None:
             kept.append(grasp)

@@ -34,6 +34,7 @@ from .grasps import (
     GripperGeometry,
     Surroundings,
     gripper_geometry,
+    pregrasp_width,
     sample_grasps,
     tcp_pose,
 )
@@ -330,9 +331,10 @@ class PlanProblem:
         for e, a, g in zip(events, arms, pair, strict=True):
             T_world_part = d.T_world_part[frame, d.index(e.part)]
             T.append(compose(T_world_part, self._best_flip(g, a, T_world_part)))
+        opened = [geo.for_grasp(g.width) for geo, g in zip(geometry, pair, strict=True)]
         for me, other in ((0, 1), (1, 0)):
-            local = transform_points(compose(invert(T[me]), T[other]), geometry[other].surface)
-            if geometry[me].contains(local, margin=-GRIPPER_GAP_M).any():
+            local = transform_points(compose(invert(T[me]), T[other]), opened[other].surface)
+            if opened[me].contains(local, margin=-GRIPPER_GAP_M).any():
                 return True
         return False
 
@@ -417,13 +419,15 @@ class PlanProblem:
         ok = []
         for g in hand.grasps:
             reached = True
+            widths = [a.width_open for a in self.robot.arms]
+            widths[hand.arm] = pregrasp_width(g.width, widths[hand.arm])
             for f in (self.g0, self.r0):
                 targets = self.home_tcp.copy()
                 targets[hand.arm] = compose(
                     d.T_world_part[f, i], self._best_flip(g, hand.arm, d.T_world_part[f, i])
                 )
                 self.tracker.reset()
-                self.tracker.set_gripper([a.width_open for a in self.robot.arms])
+                self.tracker.set_gripper(widths)
                 if not self.tracker.solve(targets, active) or self.tracker.scene.hits(
                     self.tracker.data
                 ):
@@ -631,7 +635,8 @@ class PlanProblem:
             )
             if len(near):
                 top = max(top, float(np.max(near[:, 2])))
-            goals.append(ArmGoal(h.arm, h.part, T_tcp, g.width, top))
+            opening = pregrasp_width(g.width, self.robot.arms[h.arm].width_open)
+            goals.append(ArmGoal(h.arm, h.part, T_tcp, g.width, top, opening))
         return goals
 
     def plan(self, episode: int) -> Outcome:

@@ -2,21 +2,30 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.geometry import pose
 from pipeline.plan import antipodal_pairs, get_robot, gripper_geometry, sample_grasps, tcp_pose
 from pipeline.plan.grasps import (
+    JAW_CLEARANCE_M,
+    OPENING_STEP_M,
     SPREAD_DEG,
     Grasp,
     Surroundings,
     aligned_frames,
     gripper_hits,
+    pregrasp_width,
     spread_approaches,
 )
+
+from .gt_inputs import outer_surface
 
 
 def _points(sampled: object) -> np.ndarray:
@@ -183,3 +192,90 @@ def test_aligned_frames_approach_as_near_the_wanted_direction_as_each_closing_ax
     np.testing.assert_allclose(z[pair < 50], np.tile([0.0, 0.0, -1.0], (50, 1)), atol=1e-9)
     steep = np.abs(axis[:, 2]) > np.sin(np.radians(15.0)) + 1e-6  # down is > 15 deg off
     assert not set(np.flatnonzero(steep).tolist()) & set(pair.tolist())
+
+
+@given(st.floats(0.0, 0.08), st.floats(0.03, 0.2))
+def test_pregrasp_width_leaves_the_clearance_within_the_stroke(width: float, stroke: float) -> None:
+    w = pregrasp_width(width, stroke)
+    assert w <= stroke
+    assert w == stroke or w >= width + 2 * JAW_CLEARANCE_M - 1e-9
+    assert w == stroke or w < width + 2 * JAW_CLEARANCE_M + OPENING_STEP_M
+    assert pregrasp_width(width + 0.001, stroke) >= w  # wider parts, wider openings
+
+
+def test_the_jaws_are_posed_at_the_pregrasp_opening(panda_gripper) -> None:
+    """The fingers' pads stand half the opening either side of the TCP (Panda: both jaws move)."""
+    robot = get_robot("panda")
+    half = gripper_geometry(robot, robot.arms[0], 0.035)
+    assert half.opening == pytest.approx(0.035) and panda_gripper.opening == pytest.approx(0.08)
+    for geo in (half, panda_gripper):
+        jaw = np.concatenate([p for p, j in zip(geo.points, geo.jaws, strict=True) if j])
+        assert np.min(np.abs(jaw[:, 1])) == pytest.approx(geo.opening / 2, abs=1e-3)
+        fixed = [p for p, j in zip(geo.points, geo.jaws, strict=True) if not j]
+        assert len(fixed) == 2  # link 7 and the hand do not move with the jaws
+    np.testing.assert_allclose(
+        panda_gripper.for_grasp(0.015).points[-1], half.points[-1]
+    )  # 15 mm + 2 x 10 mm
+
+
+def test_a_set_down_hit_rules_a_grasp_out_after_an_earlier_object_hit(panda_gripper) -> None:
+    flat = trimesh.creation.box((0.03, 0.2, 0.02))
+    pts = _points(flat.sample(1000, seed=0))
+    down_across_x = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    top = pose(Rotation.from_matrix(down_across_x).as_quat(scalar_first=True), (0.0, 0.0, 0.005))
+    on_table = pose(xyz=(0.0, 0.0, 0.01))
+    wall = _points(trimesh.creation.box((0.01, 0.2, 0.05)).sample(4000, seed=0)) + np.array(
+        [0.045, 0.0, 0.025]
+    )  # the open jaws hit it
+    shelf = _points(trimesh.creation.box((0.3, 0.3, 0.01)).sample(3000, seed=2)) + np.array(
+        [0.0, 0.0, 0.09]
+    )  # the hand hits it
+    on_the_way = Surroundings(on_table, wall)
+    release = Surroundings(on_table, shelf, set_down=True)
+    assert gripper_hits(panda_gripper, top, pts, [on_the_way]) == "object"
+    assert gripper_hits(panda_gripper, top, pts, [on_the_way, release]) == "set_down"
+    assert gripper_hits(panda_gripper, top, pts, [release, on_the_way]) == "set_down"
+
+
+def _mug() -> trimesh.Trimesh:
+    """An 80 mm solid mug (as wide as the Panda's stroke) with a 16 mm handle tube at +y."""
+    body = trimesh.creation.cylinder(radius=0.04, height=0.095)
+    handle = trimesh.creation.torus(
+        major_radius=0.027, minor_radius=0.008, major_sections=24, minor_sections=10
+    )
+    handle.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], [1, 0, 0]))
+    handle.apply_translation([0.0, 0.047, 0.0025])
+    both = trimesh.util.concatenate([body, handle])
+    assert isinstance(both, trimesh.Trimesh)
+    return outer_surface(both)
+
+
+def test_a_finger_fits_into_a_handle_only_with_the_jaws_opened_for_it(panda_gripper) -> None:
+    """Pinching the handle's tube across its loop puts one finger between the tube and the
+    body (26 mm): fully open jaws (80 mm) put that finger into the body, jaws opened 20 mm
+    wider than the tube do not."""
+    mug = _mug()
+    around = [Surroundings(pose(xyz=(0.0, 0.0, 0.0475)))]  # standing on the table
+    common = {"k": 24, "around": around, "samples": 3000}
+    full_open = dataclasses.replace(panda_gripper, source=None)  # jaws kept at the full stroke
+
+    def across_the_loop(grasps: list[Grasp]) -> list[Grasp]:
+        # The loop lies in the mug's y-z plane: closing along y pinches the tube's inner and outer side.
+        return [
+            g
+            for g in grasps
+            if abs(Rotation.from_quat(g.T_part_grasp[:4], scalar_first=True).apply([0, 1, 0])[1])
+            > 0.9
+        ]
+
+    opened = sample_grasps("mug", mug, panda_gripper, np.random.default_rng(0), **common)
+    assert all(g.width < 0.02 for g in opened)  # the handle's tube: the body is too wide
+    assert across_the_loop(opened)
+    assert not across_the_loop(
+        sample_grasps("mug", mug, full_open, np.random.default_rng(0), **common)
+    )
+    pts = _points(mug.sample(4000, seed=3))
+    for g in across_the_loop(opened):
+        T = tcp_pose(g.T_part_grasp, g.width, 0.0)
+        assert gripper_hits(panda_gripper.for_grasp(g.width), T, pts, around) is None
+        assert gripper_hits(panda_gripper, T, pts) == "part"

@@ -20,7 +20,8 @@ from pipeline.cli import main
 from pipeline.errors import R2R2RError
 from pipeline.geometry import compose, invert, rotation_angle_deg
 from pipeline.plan import get_robot, robot_mjspec, run_plan
-from pipeline.plan.episode import CLOSE, TRANSPORT
+from pipeline.plan.episode import APPROACH, CLOSE, OPEN, RETREAT, TRANSPORT
+from pipeline.plan.grasps import pregrasp_width
 from pipeline.task import Workspace, stage_status
 from pipeline.task.sections.plan import GraspChoice
 
@@ -133,6 +134,29 @@ def test_the_hand_follows_the_part_during_transport(pick: Workspace) -> None:
         )
     assert np.median(errs_mm) <= 2.0 and max(errs_mm) <= 5.0
     assert np.median(errs_deg) <= 1.0 and max(errs_deg) <= 3.0
+
+
+def test_the_jaws_open_for_the_grasp_before_it_and_after_the_release(pick: Workspace) -> None:
+    """Approach and retreat with the jaws at the grasp width plus the clearance, as checked."""
+    arm = get_robot("panda").arms[0]
+    cols = get_robot("panda").joint_index(arm.gripper_joints)
+    for ep in _episodes(pick):
+        width = json.loads(str(ep["grasps_json"]))[0]["width_m"]
+        opening = arm.gripper_qpos(pregrasp_width(width, arm.width_open))
+        assert np.all(opening < np.asarray(arm.gripper_open))  # not the full stroke
+        fingers = ep["qpos"][:, cols]
+        for phase in (APPROACH, RETREAT):
+            np.testing.assert_allclose(
+                fingers[ep["phase"] == phase],
+                opening[None].repeat(int(np.sum(ep["phase"] == phase)), 0),
+                atol=1e-9,
+            )
+        np.testing.assert_allclose(
+            fingers[ep["phase"] == TRANSPORT],
+            arm.gripper_qpos(width)[None].repeat(int(np.sum(ep["phase"] == TRANSPORT)), 0),
+            atol=1e-9,
+        )
+        assert np.all(fingers[ep["phase"] == OPEN] <= opening + 1e-9)
 
 
 def test_grasp_candidates_are_kept_and_a_pinned_grasp_wins(pick: Workspace, tmp_path: Path) -> None:
@@ -261,7 +285,8 @@ def test_cli_prints_valid_counts_and_reasons(
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("example", "robot"), [("pick_toy", "panda"), ("lift_box_bimanual", "aloha")]
+    ("example", "robot"),
+    [("pick_toy", "panda"), ("mug_coffee_maker", "panda"), ("lift_box_bimanual", "aloha")],
 )
 def test_synthetic_examples_plan(example: str, robot: str, tmp_path: Path) -> None:
     from pipeline.synthetic import build_example
