@@ -10,8 +10,11 @@ Prints ONE line with each figure next to its target (the issue's):
   one-process rate), and the ratio of the end-to-end figure to it;
 - scaling from 1 to 2 local workers, steady-state render throughput (goal >= 1.8x);
 - peak resident memory of a worker process (goal <= 1.5 GB);
-- the writer's share of the generate run: time the main process spent inside
-  ``DatasetWriter.write_episode``/``close`` over the run's wall time (goal <= 15%);
+- the writer's share of the generate run (goal <= 15%), two ways: time the main process
+  spent inside ``DatasetWriter.write_episode``/``close`` over the run's wall time (inflated
+  on a machine whose cores the render workers fill: the writer then waits for a core), and
+  the CPU seconds of the main process (the writer, its encoder threads, the collector) over
+  all CPU seconds of the run (writer + render workers);
 - the load average, to flag a machine shared with other work (contended numbers are low).
 
 The plan stage's inputs (``assets/``, ``track/``) are written from the example's ground
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -63,6 +67,12 @@ def _prepare(root: Path, name: str, episodes: int, checkpoint_every: int | None)
         task.generate.checkpoint_every = checkpoint_every
     ws.save(task)
     return ws
+
+
+def _children_cpu() -> float:
+    """CPU seconds of this process's finished children (the render workers, once joined)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _render_floor(ws: Workspace) -> tuple[float, int, str]:
@@ -134,7 +144,10 @@ def main() -> int:
     )
     parser.add_argument("--task", default=TASK, help=f"example task (default {TASK})")
     parser.add_argument(
-        "--checkpoint-every", type=int, default=None, help="generate.checkpoint_every (default: 1)"
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        help="generate.checkpoint_every (default: the task's, adaptive)",
     )
     parser.add_argument(
         "--root", type=Path, default=None, help="work folder (default: a temp folder, removed)"
@@ -161,9 +174,10 @@ def main() -> int:
             t0 = time.perf_counter()
             plan = run_plan(ws)
         t_plan = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t0, cpu0, kids0 = time.perf_counter(), time.process_time(), _children_cpu()
         gen = run_generate(ws, workers=2)
         t_gen = time.perf_counter() - t0
+        main_cpu, worker_cpu = time.process_time() - cpu0, _children_cpu() - kids0
         assert gen.engine is not None
         written = gen.written
         frames = gen.engine.frames / max(1, written)
@@ -191,7 +205,9 @@ def main() -> int:
         f"{written} episodes, plan {t_plan:.1f} s [{len(plan.valid)} valid], generate {t_gen:.1f} s) | "
         f"render-only floor {fps:.0f} cam-frames/s = {floor:.1f} demos/min on 2 cores, ratio {e2e_150 / floor:.2f} | "
         f"scaling 1->2 workers {scale:.2f}x (goal >= 1.8; {r1:.1f} -> {r2:.1f} demos/min render-only) | "
-        f"peak RSS/worker {peak_gb:.2f} GB (goal <= 1.5) | writer {100 * writer_share:.0f}% of the run (goal <= 15%) | "
+        f"peak RSS/worker {peak_gb:.2f} GB (goal <= 1.5) | writer {100 * writer_share:.0f}% of the run's wall time, "
+        f"{100 * main_cpu / (main_cpu + worker_cpu):.0f}% of its CPU ({main_cpu:.1f} s writer process, {worker_cpu:.1f} s "
+        f"render workers; goal <= 15%) | "
         f"{task_name}, Panda, 224x224, {cams} cams, default preset, {gl.split(' (')[0]} | "
         f"load avg {load:.1f} on {cores} cores: {contended}{note}"
     )

@@ -2,11 +2,19 @@
 
 The dataset is built in ``<task>/dataset.partial/`` and swapped into
 ``<task>/dataset/`` by :meth:`DatasetWriter.close`, so a failed or interrupted
-run never damages an earlier complete dataset. Every ``checkpoint_every``
-episodes (or ``checkpoint_seconds``) the LeRobot session is finalized and the
-folder's state committed (see ``_sidecar``); a run killed at any point and
-reopened with ``resume=True`` rolls back to the last commit and continues, so
-it holds exactly the episodes it reports in :meth:`DatasetWriter.done_episodes`.
+run never damages an earlier complete dataset. At a checkpoint the LeRobot
+session is finalized and the folder's state committed (see ``_sidecar``); a run
+killed at any point and reopened with ``resume=True`` rolls back to the last
+commit and continues, so it holds exactly the episodes it reports in
+:meth:`DatasetWriter.done_episodes`.
+
+How often: every ``checkpoint_every`` episodes when that is given; by default
+after every episode while commits are cheap. A commit costs more as the dataset
+grows (LeRobot's resume reloads the metadata of every session so far, and each
+session starts new files: about 0.2 s at 10 sessions, 1.7 s at 200 here), so by
+default a commit waits until the last one's cost is at most ``COMMIT_SHARE`` of
+the time since it. Either way at most ``checkpoint_seconds`` of work is ever
+uncommitted.
 
 Features (``docs/formats.md`` "dataset/"): ``observation.state`` (joint
 positions, gripper joints included), ``action`` (see :mod:`.action`),
@@ -48,6 +56,8 @@ from .physics import PhysicsResult
 if TYPE_CHECKING:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+COMMIT_SHARE = 0.1
+"""By default, the most of the writing time that commits may take."""
 PARTIAL = "dataset.partial"
 OLD = "dataset.old"
 POSE_NAMES = ("qw", "qx", "qy", "qz", "x", "y", "z")
@@ -208,7 +218,7 @@ class DatasetWriter:
         records: list[sc.EpisodeRecord],
         *,
         created: bool,
-        checkpoint_every: int,
+        checkpoint_every: int | None,
         checkpoint_seconds: float,
     ) -> None:
         self.ws = ws
@@ -222,6 +232,7 @@ class DatasetWriter:
         self._checkpoint_every = checkpoint_every
         self._checkpoint_seconds = checkpoint_seconds
         self._last_checkpoint = time.monotonic()
+        self._commit_cost = 0.0  # the last commit: finalize + the next session's resume
         self._closed = False
         self._episodes = 0
         self._frames = 0
@@ -238,10 +249,14 @@ class DatasetWriter:
         spec: DatasetSpec,
         *,
         resume: bool,
-        checkpoint_every: int = 10,
-        checkpoint_seconds: float = 120.0,
+        checkpoint_every: int | None = None,
+        checkpoint_seconds: float = 60.0,
     ) -> DatasetWriter:
         """Start (or, with ``resume``, continue) the dataset of ``ws``.
+
+        ``checkpoint_every`` commits every that many episodes (1: after each, whatever
+        it costs); None commits as often as ``COMMIT_SHARE`` allows (see the module's
+        docstring). ``checkpoint_seconds`` bounds the uncommitted work in both cases.
 
         ``resume`` continues an interrupted run in ``dataset.partial/`` (rolled back
         to its last checkpoint) or appends to the complete ``dataset/``; without it,
@@ -277,7 +292,7 @@ class DatasetWriter:
             spec,
             records,
             created=created,
-            checkpoint_every=max(1, checkpoint_every),
+            checkpoint_every=None if checkpoint_every is None else max(1, checkpoint_every),
             checkpoint_seconds=checkpoint_seconds,
         )
 
@@ -339,8 +354,10 @@ class DatasetWriter:
             sc.write_dataset_record(self.root, _record_for(self.spec))
             self._created = True
         else:
+            start = time.perf_counter()
             with _datasets_cache(self._cache):
                 self._ds = cls.resume(repo_id, root=self.root, **kwargs)
+            self._commit_cost += time.perf_counter() - start
         return self._ds
 
     def write_episode(self, ep: RenderedEpisode, *, physics: PhysicsResult | None = None) -> None:
@@ -378,13 +395,20 @@ class DatasetWriter:
         self._done.add(ep.index)
         self._episodes += 1
         self._frames += ep.length
-        pending = len(self._records) - self._committed
-        if (
-            pending >= self._checkpoint_every
-            or time.monotonic() - self._last_checkpoint >= self._checkpoint_seconds
-        ):
+        if self._commit_due():
             self.checkpoint()
         self._seconds += time.perf_counter() - start
+
+    def _commit_due(self) -> bool:
+        pending = len(self._records) - self._committed
+        since = time.monotonic() - self._last_checkpoint
+        if pending == 0:
+            return False
+        if since >= self._checkpoint_seconds:
+            return True
+        if self._checkpoint_every is not None:
+            return pending >= self._checkpoint_every
+        return since * COMMIT_SHARE >= self._commit_cost
 
     def _frames_of(self, ep: RenderedEpisode) -> list[dict[str, Any]]:
         spec = self.spec
@@ -464,6 +488,7 @@ class DatasetWriter:
 
     def checkpoint(self, *, closed: bool = False) -> None:
         """Finalize the open LeRobot session and commit the folder's state (crash-safe point)."""
+        start = time.perf_counter()
         if self._ds is not None:
             ds, self._ds = self._ds, None
             try:
@@ -478,6 +503,7 @@ class DatasetWriter:
             sc.write_checkpoint(self.root, self._records, closed=closed)
         self._committed = len(self._records)
         self._last_checkpoint = time.monotonic()
+        self._commit_cost = time.perf_counter() - start
 
     def close(self, *, publish: bool = True) -> Path | None:
         """Finalize the dataset; with ``publish`` swap it into ``<task>/dataset/``.

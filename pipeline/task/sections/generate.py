@@ -12,9 +12,12 @@ from ._base import StrictModel
 class GenerateSettings(StrictModel):
     """How many episodes, on what, written how.
 
-    ``checkpoint_every``: episodes between crash-safe commits of the dataset. 1 (the
-    default) means a killed run loses no finished episode; larger values write faster
-    and a killed run redoes at most that many minus one.
+    ``checkpoint_every``: episodes between crash-safe commits of the dataset. None (the
+    default) commits after every episode while commits are cheap and less often as the
+    dataset grows (commits take at most 10% of the time, at least one a minute), so a
+    killed run redoes at most the last minute's episodes; 1 commits after every episode
+    whatever it costs (a killed run redoes none, but each commit costs more as the dataset
+    grows and starts new files).
 
     ``video_codec``: the camera videos' codec: ``"h264"`` (the default: libx264
     ``ultrafast``, several times faster to encode on a CPU) or ``"av1"`` (LeRobot's
@@ -26,5 +29,5 @@ class GenerateSettings(StrictModel):
     seed: int = 0
     action: Literal["joint", "eef_absolute", "eef_delta"] = "joint"
     physics_check: bool = False
-    checkpoint_every: Annotated[int, Field(ge=1, le=10_000)] = 1
+    checkpoint_every: Annotated[int, Field(ge=1, le=10_000)] | None = None
     video_codec: Literal["h264", "av1"] = "h264"

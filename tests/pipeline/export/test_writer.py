@@ -148,8 +148,28 @@ def test_checkpoints_leave_nothing_in_the_global_datasets_cache(
             w.write_episode(ep)
     assert not global_cache.exists() or not any(global_cache.iterdir())
     assert not (ws.cache_dir / "hf-datasets").exists()
-    assert datasets.config.HF_DATASETS_CACHE == global_cache
+    assert global_cache == datasets.config.HF_DATASETS_CACHE
     assert sorted(_by_index(ws.dataset_dir)) == [0, 1, 2]  # (reading uses the global cache)
+
+
+def test_by_default_commits_wait_while_they_would_cost_over_a_tenth_of_the_time(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    """The first episode is committed at once; then a commit (a resume reloading metadata,
+    new files) waits until it is cheap next to the writing done since."""
+    ws = new_workspace(tmp_path)
+    w = DatasetWriter.open(ws, spec, resume=False)
+    w.write_episode(episodes[0])
+    first = sidecar.read_checkpoint(w.root)
+    assert first is not None and first.episodes == 1
+    many = [replace(episodes[i % 3], index=10 + i) for i in range(8)]
+    for ep in many:
+        w.write_episode(ep)
+    sessions = len(list((w.root / "data").rglob("*.parquet")))
+    w.close()
+    assert sorted(_by_index(ws.dataset_dir)) == [0] + [ep.index for ep in many]
+    # One session per commit: far fewer than one per episode when the episodes come quickly.
+    assert sessions < len(many)
 
 
 def test_resume_with_other_encoder_settings_is_a_user_error(
