@@ -134,7 +134,10 @@ def _scaling(ws: Workspace, episodes: int) -> tuple[float, float, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description="Benchmark of r2r2r generate (prints one line).")
     parser.add_argument(
-        "--episodes", type=int, default=12, help="episodes planned and generated end to end"
+        "--episodes",
+        type=int,
+        default=40,
+        help="episodes planned and generated end to end (fixed costs weigh on short runs)",
     )
     parser.add_argument(
         "--scaling-episodes",
@@ -189,12 +192,12 @@ def main() -> int:
         fps, cams, gl = _render_floor(ws)
         floor = 2 * 60.0 * fps / (TARGET_FRAMES * cams)
         r1, r2, scale = _scaling(ws, args.scaling_episodes)
-        load_after = os.getloadavg()[0]
     finally:
         if args.root is None:
             shutil.rmtree(tmp, ignore_errors=True)
     cores = os.cpu_count() or 1
-    load = max(load_before, load_after)
+    # The run's own workers raise the 1-minute load average; other work shows before it.
+    load = load_before
     contended = (
         "CONTENDED: other work shares the cores, figures are low"
         if load > 0.5 * cores + 0.5
@@ -209,7 +212,7 @@ def main() -> int:
         f"{100 * main_cpu / (main_cpu + worker_cpu):.0f}% of its CPU ({main_cpu:.1f} s writer process, {worker_cpu:.1f} s "
         f"render workers; goal <= 15%) | "
         f"{task_name}, Panda, 224x224, {cams} cams, default preset, {gl.split(' (')[0]} | "
-        f"load avg {load:.1f} on {cores} cores: {contended}{note}"
+        f"load avg before the run {load:.1f} on {cores} cores: {contended}{note}"
     )
     return 0
 

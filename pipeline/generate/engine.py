@@ -195,9 +195,8 @@ def _ray_render_shard(
     config: RendererConfig, jobs: Sequence[EpisodeJob], physics: PhysicsCheck | None
 ) -> ShardResult:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault(
-        "LP_NUM_THREADS", "1"
-    )  # a task holds one CPU; llvmpipe would take them all
+    # A task holds one CPU: rasterise in the task's own thread (llvmpipe would take them all).
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     return render_shard(config, jobs, physics=physics)
 
 
@@ -344,7 +343,13 @@ def run_episodes(
 
 
 def _lp_threads(workers: int) -> int:
-    return max(1, (os.cpu_count() or 1) // max(1, workers))
+    """llvmpipe's rasteriser threads per worker: the worker's share of the cores.
+
+    0 (a worker per core or more) rasterises in the worker's own thread: measured about 7%
+    faster at 224x224 than one extra rasteriser thread, which only hands the work over.
+    """
+    share = (os.cpu_count() or 1) // max(1, workers)
+    return share if share > 1 else 0
 
 
 def _run_local(
