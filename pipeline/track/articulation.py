@@ -9,11 +9,18 @@ least squares; the direction of a prismatic joint is the dominant direction of
 the translations. :func:`constrain` then replaces the child's relative poses by
 their projection onto the fitted one-dof joint, which is how the parent
 constrains the child.
+
+A monocular track's depth is its weak direction, so a fitted axis can tilt by
+tens of degrees towards the camera (a drawer that seems to rise as it opens).
+Drawers, doors and handles move along or about their parent's edges, so the fit
+takes ``axis_hints`` (from :func:`box_axes`: the table normal and the parent's
+footprint edges) and uses the nearest hint instead when it lies within
+``SNAP_DEG`` of the fitted axis and explains the motion about as well.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -25,6 +32,10 @@ JointType = Literal["revolute", "prismatic", "fixed"]
 
 MIN_REVOLUTE_DEG = 5.0
 MIN_PRISMATIC_M = 0.01
+SNAP_DEG = 25.0
+"""A fitted axis within this of an axis hint may be replaced by it."""
+SNAP_COST = 1.5
+"""... when the hint's median misfit is at most this times the fit's (plus 2 mm)."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +47,9 @@ class Joint:
         axis: ``(3,)`` unit axis in the parent frame.
         origin: ``(3,)`` a point on the axis (revolute) or the child's scan centroid (prismatic), parent frame.
         values: ``(F,)`` joint value per frame (rad or m), 0 at the scan configuration.
-        residual: RMS distance (m) between the measured child centroid motion and the fitted joint's.
+        residual: RMS distance (m) between the measured child centroid motion and the fitted
+            joint's, across the camera's rays (along them a monocular track is weak).
+        axis_source: ``fit`` (from the motion alone) or ``hint`` (an axis hint, see the module).
     """
 
     type: JointType
@@ -44,6 +57,7 @@ class Joint:
     origin: F64
     values: F64
     residual: float
+    axis_source: Literal["fit", "hint"] = "fit"
 
     @property
     def range(self) -> tuple[float, float]:
@@ -71,6 +85,7 @@ def fit_joint(
     T_cam_child: F64,
     T_parent_child_scan: F64,
     weight: npt.ArrayLike | None = None,
+    axis_hints: npt.ArrayLike | None = None,
 ) -> Joint:
     """Fit the joint between a parent and a child from their tracks.
 
@@ -79,6 +94,7 @@ def fit_joint(
         T_cam_child: ``(F, 4, 4)`` child poses.
         T_parent_child_scan: ``(4, 4)`` the child in the parent frame at scan time (joint value 0).
         weight: ``(F,)`` frame weights (confidence); default all 1.
+        axis_hints: ``(K, 3)`` likely axis directions in the parent frame (see :func:`box_axes`).
     """
     M = _relative(T_cam_parent, T_cam_child, T_parent_child_scan)
     F = len(M)
@@ -90,6 +106,9 @@ def fit_joint(
     c = T_parent_child_scan[:3, 3]  # child centroid (part origin) in the parent frame at value 0
     moved = M[:, :3, :3] @ c + M[:, :3, 3]
     disp = np.linalg.norm(moved - c, axis=1)
+    # The camera's rays to the child, in the parent frame: depth errors lie along them.
+    rays = np.einsum("fji,fj->fi", T_cam_parent[:, :3, :3], T_cam_child[:, :3, 3])
+    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-9)
     good = w > 0.3 * w.max()
     if (
         float(np.degrees(np.percentile(angles[good], 90))) < MIN_REVOLUTE_DEG
@@ -110,20 +129,84 @@ def fit_joint(
     candidates = ([_revolute(M, rv, c, w)] if turns else []) + [_prismatic(M, c, w)]
     # Model choice on the typical frame, so a few bad frames cannot flip the type.
     costs = [_median_cost(j, M, c, good, scale) for j in candidates]
-    joint = candidates[int(np.argmin(costs))]
+    best = int(np.argmin(costs))
+    joint = candidates[best]
+    if axis_hints is not None:
+        hints = np.asarray(axis_hints, dtype=np.float64)
+        joint = _snapped(joint, M, rv, c, w, good, scale, hints, rays)
     # Orient the axis so the demo's motion runs towards positive values.
     if abs(joint.values.min()) > abs(joint.values.max()):
-        joint = Joint(joint.type, -joint.axis, joint.origin, -joint.values, 0.0)
+        joint = replace(joint, axis=-joint.axis, values=-joint.values)
     fitted = joint.motion(joint.values)
-    pred = fitted[:, :3, :3] @ c + fitted[:, :3, 3]
-    residual = float(np.sqrt(np.average(np.sum((pred - moved) ** 2, axis=1), weights=w)))
-    return Joint(joint.type, joint.axis, joint.origin, joint.values, residual)
+    gap = (fitted[:, :3, :3] @ c + fitted[:, :3, 3]) - moved
+    gap -= np.sum(gap * rays, axis=1, keepdims=True) * rays
+    residual = float(np.sqrt(np.average(np.sum(gap**2, axis=1), weights=w)))
+    return replace(joint, residual=residual)
 
 
-def _revolute(M: F64, rv: F64, c: F64, w: F64) -> Joint:
+def box_axes(vertices: npt.ArrayLike, R_world_part: npt.ArrayLike) -> F64:
+    """``(3, 3)`` axis hints for a child of this part: rows in the part frame.
+
+    The table normal (world z) and the two edges of the part's footprint on the table (the
+    minimum-area rectangle around its vertices seen from above).
+
+    Args:
+        vertices: ``(N, 3)`` the part's mesh vertices, part frame (metres).
+        R_world_part: ``(3, 3)`` the part's orientation in the world (table) frame.
+    """
+    import trimesh
+
+    R = np.asarray(R_world_part, dtype=np.float64)
+    xy = (np.asarray(vertices, dtype=np.float64) @ R.T)[:, :2]
+    to_box, _ = trimesh.bounds.oriented_bounds_2D(xy)
+    edges = np.zeros((3, 3))
+    edges[0, :2] = to_box[0, :2]  # the rectangle's axes are the rows of its rotation
+    edges[1, :2] = to_box[1, :2]
+    edges[2, 2] = 1.0
+    return edges @ R  # world directions -> part frame (rows)
+
+
+def _snapped(
+    joint: Joint,
+    M: F64,
+    rv: F64,
+    c: F64,
+    w: F64,
+    good: npt.NDArray[np.bool_],
+    scale: float,
+    hints: F64,
+    rays: F64,
+) -> Joint:
+    """``joint`` with its axis replaced by the nearest hint, when that explains the motion.
+
+    Both are judged on the motion across the camera's rays (``rays``: ``(F, 3)`` unit, parent
+    frame), which a monocular track measures well; along the rays it may be biased.
+    """
+    if joint.type == "fixed" or len(hints) == 0:
+        return joint
+    unit = hints / np.linalg.norm(hints, axis=1, keepdims=True)
+    cos = unit @ joint.axis
+    k = int(np.argmax(np.abs(cos)))
+    if np.degrees(np.arccos(min(1.0, abs(float(cos[k]))))) > SNAP_DEG:
+        return joint
+    axis = unit[k] * np.sign(cos[k])
+    if joint.type == "revolute":
+        hinted = _revolute(M, rv, c, w, axis)
+    else:
+        hinted = _prismatic(M, c, w, axis, rays)
+    cost = _median_cost(joint, M, c, good, scale, rays)
+    if _median_cost(hinted, M, c, good, scale, rays) > SNAP_COST * cost + 2e-3:
+        return joint
+    return replace(hinted, axis_source="hint")
+
+
+def _revolute(M: F64, rv: F64, c: F64, w: F64, hint: F64 | None = None) -> Joint:
     F = len(M)
-    _, _, vt = np.linalg.svd(rv * np.sqrt(w)[:, None], full_matrices=False)
-    axis = vt[0] / np.linalg.norm(vt[0])
+    if hint is None:
+        _, _, vt = np.linalg.svd(rv * np.sqrt(w)[:, None], full_matrices=False)
+        axis: F64 = vt[0] / np.linalg.norm(vt[0])
+    else:
+        axis = hint
     # (I - R_t) q = t_t for all t; q is defined up to a shift along the axis: take the
     # point nearest the child centroid.
     A = np.concatenate([(np.eye(3) - M[k, :3, :3]) * np.sqrt(w[k]) for k in range(F)])
@@ -135,8 +218,20 @@ def _revolute(M: F64, rv: F64, c: F64, w: F64) -> Joint:
     return Joint("revolute", axis, q, rv @ axis, 0.0)
 
 
-def _prismatic(M: F64, c: F64, w: F64) -> Joint:
+def _prismatic(M: F64, c: F64, w: F64, hint: F64 | None = None, rays: F64 | None = None) -> Joint:
     d = M[:, :3, 3]
+    if hint is not None:
+        values = d @ hint
+        if rays is not None:
+            # The slide that best explains each frame across the camera's ray.
+            across = hint - (rays @ hint)[:, None] * rays
+            d_across = d - np.sum(d * rays, axis=1, keepdims=True) * rays
+            norm2 = np.sum(across**2, axis=1)
+            ok = norm2 > 0.05  # the axis is not (nearly) along the ray
+            values = np.where(
+                ok, np.sum(d_across * across, axis=1) / np.maximum(norm2, 1e-9), values
+            )
+        return Joint("prismatic", hint, c.copy(), values, 0.0)
     w = w.copy()
     axis = np.array([1.0, 0.0, 0.0])
     for _ in range(3):  # reweighted: frames far off the line stop steering it
@@ -150,12 +245,23 @@ def _prismatic(M: F64, c: F64, w: F64) -> Joint:
     return Joint("prismatic", axis, c.copy(), d @ axis, 0.0)
 
 
-def _median_cost(j: Joint, M: F64, c: F64, good: npt.NDArray[np.bool_], scale: float) -> float:
-    """Median over good frames of the pose misfit: centroid distance + rotation x ``scale``."""
+def _median_cost(
+    j: Joint,
+    M: F64,
+    c: F64,
+    good: npt.NDArray[np.bool_],
+    scale: float,
+    rays: F64 | None = None,
+) -> float:
+    """Median over good frames of the pose misfit: centroid distance + rotation x ``scale``.
+
+    With ``rays`` (``(F, 3)`` unit), the centroid distance across them only.
+    """
     fitted = j.motion(j.values)
-    dp = np.linalg.norm(
-        (M[:, :3, :3] @ c + M[:, :3, 3]) - (fitted[:, :3, :3] @ c + fitted[:, :3, 3]), axis=1
-    )
+    gap = (M[:, :3, :3] @ c + M[:, :3, 3]) - (fitted[:, :3, :3] @ c + fitted[:, :3, 3])
+    if rays is not None:
+        gap = gap - np.sum(gap * rays, axis=1, keepdims=True) * rays
+    dp = np.linalg.norm(gap, axis=1)
     rel = np.swapaxes(fitted[:, :3, :3], 1, 2) @ M[:, :3, :3]
     ang = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
     return float(np.median((dp + ang * scale)[good]))

@@ -27,7 +27,7 @@ from ..progress import ProgressFn, report
 from ..task import Task, Workspace, inputs_digest, read_manifest, require_upstream, write_manifest
 from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._raw import RawTrack, raw_key, raw_pass
-from .articulation import Joint, constrain, fit_joint
+from .articulation import Joint, box_axes, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
 from .follow import TrackerSettings
 from .hands import (
@@ -313,7 +313,8 @@ def run_track(
         parent = scene.parts[child.parent]
         T_pc_scan = np.linalg.inv(parent.T_world_part_scan) @ child.T_world_part_scan
         w = np.minimum(_weights(raw, child.index), _weights(raw, parent.index))
-        joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w)
+        hints = _axis_hints(parent)
+        joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w, hints)
         joints.append((parent, child, joint))
         if joint.type != "fixed" and joint.residual < 0.05 * child.size and child.index not in pins:
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
@@ -487,6 +488,18 @@ def _trans_dev(T_raw: F64, T: F64, measured: npt.NDArray[np.bool_]) -> F64:
     return np.where(measured, np.linalg.norm(T_raw[:, :3, 3] - T[:, :3, 3], axis=1), np.nan)
 
 
+def _axis_hints(part: PartModel) -> F64 | None:
+    """Likely joint axes of a child of ``part`` (its footprint's edges, the table normal)."""
+    if part.mesh_path is None:
+        return None
+    import trimesh
+
+    mesh = trimesh.load(part.mesh_path, force="mesh", process=False)
+    if len(mesh.vertices) < 3:
+        return None
+    return box_axes(np.asarray(mesh.vertices), part.T_world_part_scan[:3, :3])
+
+
 def _joint_doc(
     parent: PartModel, child: PartModel, j: Joint, T_world_parent: F64
 ) -> dict[str, object]:
@@ -499,6 +512,7 @@ def _joint_doc(
         "origin_world": (T_world_parent[:3, :3] @ j.origin + T_world_parent[:3, 3]).tolist(),
         "range": [lo, hi],
         "residual_m": j.residual,
+        "axis_source": j.axis_source,
     }
 
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.track.articulation import constrain, fit_joint
+from pipeline.track.articulation import box_axes, constrain, fit_joint
 
 
 def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -82,3 +82,56 @@ def test_no_relative_motion_is_fixed() -> None:
     joint = fit_joint(parents, parents @ T_pc_scan, T_pc_scan)
     assert joint.type == "fixed"
     assert joint.range == (0.0, 0.0)
+
+
+def _box(yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices of a 0.4 x 0.3 x 0.5 m box yawed by ``yaw`` (part frame = world axes), its edges."""
+    corners = np.array([[x, y, z] for x in (-0.2, 0.2) for y in (-0.15, 0.15) for z in (0, 0.5)])
+    R = Rotation.from_euler("z", yaw).as_matrix()
+    return corners @ R.T, R.T  # rows of R.T: the box's x, y, z edges in the part frame
+
+
+@settings(max_examples=20, deadline=None)
+@given(yaw=st.floats(-np.pi, np.pi))
+def test_box_axes_are_the_footprint_edges_and_the_table_normal(yaw: float) -> None:
+    vertices, edges = _box(yaw)
+    hints = box_axes(vertices, np.eye(3))
+    for edge in edges:
+        assert np.abs(hints @ edge).max() > np.cos(np.radians(0.5))
+
+
+def _slide_seen_with_depth_bias(
+    axis: np.ndarray, bias: float, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A drawer sliding along ``axis`` whose track drifts along the camera's ray (parent frame)."""
+    rng = np.random.default_rng(seed)
+    T_cp, T_pc_scan = _setup(rng)
+    values = np.linspace(0.0, 0.2, 40)
+    T_cam_child = T_cp[None] @ np.stack([_T(np.eye(3), v * axis) for v in values]) @ T_pc_scan
+    rays = T_cam_child[:, :3, 3] / np.linalg.norm(T_cam_child[:, :3, 3], axis=1, keepdims=True)
+    T_cam_child[:, :3, 3] += (bias * values / 0.2)[:, None] * rays  # depth error grows with motion
+    T_cam_child[:, :3, 3] += rng.normal(0, 3e-4, (40, 3))
+    return np.repeat(T_cp[None], 40, axis=0), T_cam_child, T_pc_scan
+
+
+@settings(max_examples=20, deadline=None)
+@given(yaw=st.floats(-np.pi, np.pi), seed=st.integers(0, 1000))
+def test_a_depth_biased_slide_snaps_to_the_parents_edge(yaw: float, seed: int) -> None:
+    vertices, edges = _box(yaw)
+    parents, children, T_pc_scan = _slide_seen_with_depth_bias(edges[0], 0.04, seed)
+    free = fit_joint(parents, children, T_pc_scan)
+    hinted = fit_joint(parents, children, T_pc_scan, axis_hints=box_axes(vertices, np.eye(3)))
+    assert free.axis_source == "fit" and hinted.axis_source == "hint"
+    assert hinted.type == "prismatic"
+    assert np.degrees(np.arccos(min(1.0, abs(hinted.axis @ edges[0])))) < 0.5
+    assert abs(hinted.range[1] - 0.2) < 0.01
+    assert hinted.residual < 0.003  # across the camera's rays the slide is explained
+
+
+def test_an_axis_far_from_every_hint_is_kept() -> None:
+    vertices, edges = _box(0.0)
+    diagonal = (edges[0] + edges[1] + edges[2]) / np.sqrt(3)  # 55 deg from each edge
+    parents, children, T_pc_scan = _slide_seen_with_depth_bias(diagonal, 0.0, 3)
+    joint = fit_joint(parents, children, T_pc_scan, axis_hints=box_axes(vertices, np.eye(3)))
+    assert joint.axis_source == "fit"
+    assert np.degrees(np.arccos(min(1.0, abs(joint.axis @ diagonal)))) < 1.0
