@@ -33,6 +33,15 @@ def _by_index(root: Path) -> dict[int, dict[str, np.ndarray]]:
     return out
 
 
+def _dataset_of(tmp_path: Path, spec: DatasetSpec, *episodes: RenderedEpisode) -> Workspace:
+    """A new task whose complete dataset holds ``episodes``."""
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False) as w:
+        for ep in episodes:
+            w.write_episode(ep)
+    return ws
+
+
 def test_dataset_holds_what_was_written(
     dataset: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
@@ -71,9 +80,7 @@ def test_dataset_holds_what_was_written(
 def test_resume_appends_to_a_complete_dataset_without_duplicates(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
-    ws = new_workspace(tmp_path)
-    with DatasetWriter.open(ws, spec, resume=False) as w:
-        w.write_episode(episodes[0])
+    ws = _dataset_of(tmp_path, spec, episodes[0])
     first = sorted(p.name for p in (ws.dataset_dir / "data").rglob("*.parquet"))
     w = DatasetWriter.open(ws, spec, resume=True)
     assert w.done_episodes() == {0}
@@ -90,9 +97,7 @@ def test_resume_appends_to_a_complete_dataset_without_duplicates(
 def test_a_new_run_leaves_the_old_dataset_until_it_closes(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
-    ws = new_workspace(tmp_path)
-    with DatasetWriter.open(ws, spec, resume=False) as w:
-        w.write_episode(episodes[0])
+    ws = _dataset_of(tmp_path, spec, episodes[0])
     before = {p: p.read_bytes() for p in ws.dataset_dir.rglob("*") if p.is_file()}
     with pytest.raises(RuntimeError), DatasetWriter.open(ws, spec, resume=False) as w:
         w.write_episode(episodes[1])
@@ -124,9 +129,7 @@ def test_bad_episodes_are_refused(
 def test_resume_with_another_schema_is_a_user_error(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
-    ws = new_workspace(tmp_path)
-    with DatasetWriter.open(ws, spec, resume=False) as w:
-        w.write_episode(episodes[0])
+    ws = _dataset_of(tmp_path, spec, episodes[0])
     with pytest.raises(R2R2RError, match="other settings"):
         DatasetWriter.open(ws, replace(spec, action="eef_delta"), resume=True)
 
@@ -176,9 +179,7 @@ def test_resume_with_other_encoder_settings_is_a_user_error(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
     """One camera's episodes share video files, so they must share the encoder's settings."""
-    ws = new_workspace(tmp_path)
-    with DatasetWriter.open(ws, spec, resume=False) as w:
-        w.write_episode(episodes[0])
+    ws = _dataset_of(tmp_path, spec, episodes[0])
     record = sidecar.read_dataset_record(ws.dataset_dir)
     assert record is not None and record.video_encoder is not None
     record.video_encoder = {**record.video_encoder, "preset": "veryfast"}
