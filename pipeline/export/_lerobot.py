@@ -20,6 +20,9 @@ os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
 warnings.filterwarnings("ignore", message="Cannot (enable|disable) progress bars")
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from datasets import Dataset
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -32,9 +35,36 @@ def lerobot_dataset_class() -> type[LeRobotDataset]:
     from . import _image_stats
 
     _image_stats.install()  # about 10x cheaper image statistics, the same values
+    _install_embed_guard()
     av.logging.set_libav_level(av.logging.ERROR)  # lerobot restores the printing callback
     logging.getLogger("libav").setLevel(logging.ERROR)
     return LeRobotDataset
+
+
+def embed_if_needed(embed: Callable[[Dataset], Dataset]) -> Callable[[Dataset], Dataset]:
+    """LeRobot's ``embed_images`` that returns a dataset with nothing to embed as it is.
+
+    ``save_episode`` embeds image bytes into every episode's table by mapping
+    ``embed_table_storage`` over it row by row; without image columns (camera streams stored
+    as videos) that returns the same table, at about 150 ms an episode of 150 frames, a
+    quarter of the writer's time.
+    """
+    from datasets.features.features import require_storage_embed
+
+    def embed_images(dataset: Dataset) -> Dataset:
+        if not any(require_storage_embed(f) for f in dataset.features.values()):
+            return dataset
+        return embed(dataset)
+
+    embed_images.__wrapped__ = embed  # type: ignore[attr-defined]
+    return embed_images
+
+
+def _install_embed_guard() -> None:
+    from lerobot.datasets import dataset_writer
+
+    if not hasattr(dataset_writer.embed_images, "__wrapped__"):
+        dataset_writer.embed_images = embed_if_needed(dataset_writer.embed_images)
 
 
 def rgb_encoder(codec: str) -> RGBEncoderConfig:
