@@ -495,7 +495,7 @@ def _axis_hints(part: PartModel) -> F64 | None:
     import trimesh
 
     mesh = trimesh.load(part.mesh_path, force="mesh", process=False)
-    if len(mesh.vertices) < 3:
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.vertices) < 3:
         return None
     return box_axes(np.asarray(mesh.vertices), part.T_world_part_scan[:3, :3])
 
