@@ -260,7 +260,14 @@ class RobotPanel(Panel):
             return
         robot: LoadedRobot = s.result
         self._planner_base = robot.planner_base
-        with self.ctx.build_lock:
+        # One model's view is built and posed at a time: two loads finishing together (a
+        # setting changed while one ran) must not pose a view the other just removed.
+        ctx = self._ctx
+        if ctx is None:
+            return
+        with ctx.build_lock:
+            if not self.mounted:  # unmounted (its scene nodes cleared) while this load ran
+                return
             self.scene.remove_by_name(f"{self.scene_root()}/base")
             self.base_frame = self.scene.add_frame(
                 f"{self.scene_root()}/base", show_axes=True, axes_length=0.1, axes_radius=0.004
@@ -268,11 +275,11 @@ class RobotPanel(Panel):
             self.robot_view = RobotView(
                 self.server, robot.model, f"{self.scene_root()}/base/robot", robot.joint_names
             )
-        self.robot_joint_names = robot.joint_names
-        self.home = robot.home
-        self._T_center_base = robot.T_center_base
-        self.robot_view.set_qpos(self.home)
-        self._place_base()
+            self.robot_joint_names = robot.joint_names
+            self.home = robot.home
+            self._T_center_base = robot.T_center_base
+            self.robot_view.set_qpos(self.home)
+            self._place_base()
         text = html.escape(robot.summary)
         self.robot_info.content = (
             text if not robot.problem else f"{text}  \n**⚠ {html.escape(robot.problem)}**"
@@ -596,14 +603,16 @@ class RobotPanel(Panel):
         if ep is None:
             return
         t = int(np.clip(t, 0, ep.steps - 1))
-        if self.robot_view is not None:
-            names = self.robot_joint_names
-            q = np.array(self.home if self.home is not None else np.zeros(len(names)), np.float64)
-            idx = {n: i for i, n in enumerate(ep.joint_names)}
-            for k, n in enumerate(names):
-                if n in idx:
-                    q[k] = ep.qpos[t, idx[n]]
-            self.robot_view.set_qpos(q)
+        with self.ctx.build_lock:  # not while a new model's view replaces this one
+            view, names = self.robot_view, self.robot_joint_names
+            if view is not None:
+                home = self.home if self.home is not None else np.zeros(len(names))
+                q = np.array(home, np.float64)
+                idx = {n: i for i, n in enumerate(ep.joint_names)}
+                for k, n in enumerate(names):
+                    if n in idx:
+                        q[k] = ep.qpos[t, idx[n]]
+                view.set_qpos(q)
         with self.server.atomic():
             for j, pid in enumerate(ep.part_ids):
                 frame = self.part_frames.get(pid)
