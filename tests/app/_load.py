@@ -233,8 +233,11 @@ class LoadResult:
         """Every client's server-side scrub latencies together (the figure the bound is for)."""
         return tuple(ms for c in self.clients for ms in c.server_ms)
 
-    def failures(self) -> list[str]:
-        """What the run got wrong; empty when it passed (the test's and the benchmark's verdict)."""
+    def failures(self, bound_ms: float = BOUND_MS) -> list[str]:
+        """What the run got wrong; empty when it passed (the test's and the benchmark's verdict).
+
+        ``bound_ms``: the scrub latency bound judged (the app's figure by default).
+        """
         out = [f"server log: {e}" for e in self.server_errors]
         if not self.generations or any(g != "done" for g in self.generations):
             out.append(f"generation runs: {list(self.generations)}")
@@ -253,8 +256,8 @@ class LoadResult:
                 out.append(f"client {c.client}: {c.missed} scrub(s) never showed")
             if len(c.page_ms) < 3 or len(c.server_ms) < 3:
                 out.append(f"client {c.client}: too few scrubs measured")
-        if self.bound_judged and not _p95(self.server_ms) <= BOUND_MS:
-            out.append(f"scrub p95 {_p95(self.server_ms):.0f} ms over the {BOUND_MS:.0f} ms bound")
+        if self.bound_judged and not _p95(self.server_ms) <= bound_ms:
+            out.append(f"scrub p95 {_p95(self.server_ms):.0f} ms over the {bound_ms:.0f} ms bound")
         return out
 
     def summary(self) -> str:
