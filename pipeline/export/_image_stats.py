@@ -26,6 +26,8 @@ import cv2
 import numpy as np
 
 _LEVELS = np.arange(256, dtype=np.float32)
+_LEVELS_64 = _LEVELS.astype(np.float64)
+_LEVELS_SQ = _LEVELS_64**2
 _EXACT_COUNTS = 1 << 24
 """Pixels per batch below which ``cv2.calcHist``'s float32 counts are exact integers."""
 
@@ -65,8 +67,8 @@ def _counted_class() -> type[Any]:
             present = counts > 0
             lo = np.argmax(present, axis=1).astype(np.float32)
             hi = (255 - np.argmax(present[:, ::-1], axis=1)).astype(np.float32)
-            mean = ((counts @ _LEVELS.astype(np.float64)) / n).astype(np.float32)
-            mean_sq = ((counts @ (_LEVELS.astype(np.float64) ** 2)) / n).astype(np.float32)
+            mean = ((counts @ _LEVELS_64) / n).astype(np.float32)
+            mean_sq = ((counts @ _LEVELS_SQ) / n).astype(np.float32)
 
             if self._count == 0:
                 self._mean = mean
