@@ -14,6 +14,7 @@ written, and every episode already written stays.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
 import hashlib
 import math
 import multiprocessing as mp
@@ -135,18 +136,34 @@ class EngineResult:
 
 # --------------------------------------------------------------------------- worker side
 
+
+@dataclass(frozen=True)
+class _SharedFlag:
+    """Reads a ``RawValue`` byte set by the parent: True once the run is to stop."""
+
+    raw: Any
+
+    def __call__(self) -> bool:
+        return bool(self.raw.value)
+
+
 _RENDERER: tuple[str, EpisodeRenderer] | None = None
-_CANCEL: Any = None
+_CANCEL: _SharedFlag | None = None
 
 
 def _config_key(config: RendererConfig) -> str:
     return hashlib.sha256(pickle.dumps(config)).hexdigest()
 
 
-def _init_worker(cancel_event: Any, lp_threads: int | None) -> None:
-    """Process-pool initializer: the shared cancel flag and the rasteriser's thread count."""
+def _init_worker(cancel_flag: Any, lp_threads: int | None) -> None:
+    """Process-pool initializer: the shared cancel flag and the rasteriser's thread count.
+
+    The flag is a lock-free shared byte (``RawValue``), not a ``multiprocessing.Event``: a
+    worker killed while it held an Event's lock (it checks the flag every frame) would leave
+    every other reader, the parent's ``set`` included, blocked on that lock for good.
+    """
     global _CANCEL
-    _CANCEL = cancel_event
+    _CANCEL = _SharedFlag(cancel_flag)
     os.environ.setdefault("MUJOCO_GL", "egl")
     if lp_threads is not None:
         os.environ.setdefault("LP_NUM_THREADS", str(lp_threads))
@@ -178,7 +195,7 @@ def render_shard(
         RenderCancelled: when ``cancel`` (or the pool's shared cancel flag) says stop.
     """
     if cancel is None and _CANCEL is not None:
-        cancel = _CANCEL.is_set
+        cancel = _CANCEL
     renderer, setup = _renderer_for(config)
     start = time.perf_counter()
     episodes = tuple(
@@ -373,7 +390,7 @@ def _run_local(
     del address
     os.environ.setdefault("MUJOCO_GL", "egl")
     ctx = mp.get_context("spawn")
-    stop = ctx.Event()
+    stop = ctx.RawValue(ctypes.c_bool, False)
     workers = max(1, min(workers, len(shards)))
 
     def start() -> cf.ProcessPoolExecutor:
@@ -424,7 +441,7 @@ def _run_local(
     except RenderCancelled:
         cancelled = True
     finally:
-        stop.set()
+        stop.value = True
         pool.shutdown(wait=True, cancel_futures=True)
     if cancelled:
         collector.report("cancelled")
