@@ -7,6 +7,8 @@ async API alike; the ones that act (``choose``, ``set_slider``...) are sync.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 import time
@@ -24,6 +26,8 @@ ARGS = [
     "--no-first-run",
 ]
 VIEWPORT = {"width": 1000, "height": 680}
+SHOTS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+"""Where :func:`shoot` saves screenshots (the README shows them)."""
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
@@ -77,3 +81,25 @@ def set_number(page: Any, label: str, value: float) -> None:
 
 def task_json(root: Path) -> dict[str, Any]:
     return json.loads((root / "task.json").read_text())
+
+
+def dismiss_toasts(page: Any) -> None:
+    """Close notifications (the "software WebGL" warning would cover the screenshots)."""
+    close = page.locator(".mantine-Notification-closeButton")
+    for i in reversed(range(close.count())):
+        with contextlib.suppress(Exception):
+            close.nth(i).click(timeout=2_000)
+
+
+def shoot(page: Any, name: str) -> None:
+    """Save the page as ``docs/screenshots/<name>.png``, notifications closed."""
+    dismiss_toasts(page)
+    time.sleep(0.6)  # let the toasts fade out
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    from PIL import Image
+
+    # A 256-colour palette keeps the committed PNGs small (~50 KB) and readable.
+    image = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+    image.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
+        SHOTS / f"{name}.png", optimize=True
+    )

@@ -9,8 +9,6 @@ lands in ``task.json`` / on disk. Screenshots go to ``docs/screenshots/``.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import re
 import time
@@ -22,7 +20,7 @@ import numpy as np
 import pytest
 import viser.transforms as vtf
 
-from app.catalog import REPO_ROOT, example_dirs
+from app.catalog import example_dirs
 from app.jobs import pipeline_function
 
 from ._browser import (
@@ -33,14 +31,13 @@ from ._browser import (
     control,
     set_number,
     set_slider,
+    shoot,
     slider_thumb,
     task_json,
     wait_for,
 )
 from ._fixture import build_task
 from .conftest import free_port
-
-SHOTS = REPO_ROOT / "docs" / "screenshots"
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -87,27 +84,6 @@ def drawn_near(page: Any, x: float, y: float, radius: int = 10) -> tuple[float, 
     blueness = bgr[..., 0] - np.maximum(bgr[..., 1], bgr[..., 2])
     iy, ix = np.unravel_index(int(np.argmax(blueness)), blueness.shape)
     return (float(x0 + ix), float(y0 + iy)) if blueness[iy, ix] > 80 else None
-
-
-def dismiss_toasts(page: Any) -> None:
-    """Close notifications (the "software WebGL" warning would cover the screenshots)."""
-    close = page.locator(".mantine-Notification-closeButton")
-    for i in reversed(range(close.count())):
-        with contextlib.suppress(Exception):
-            close.nth(i).click(timeout=2_000)
-
-
-def shoot(page: Any, name: str) -> None:
-    dismiss_toasts(page)
-    time.sleep(0.6)  # let the toasts fade out
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    from PIL import Image
-
-    # A 256-colour palette keeps the committed PNGs small (~50 KB) and readable.
-    image = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
-    image.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
-        SHOTS / f"{name}.png", optimize=True
-    )
 
 
 def photo_zip(tmp: Path) -> Path:
