@@ -103,3 +103,12 @@ def shoot(page: Any, name: str) -> None:
     image.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
         SHOTS / f"{name}.png", optimize=True
     )
+
+
+def steady_camera(
+    client: Any, position: tuple[float, float, float], look_at: tuple[float, float, float]
+) -> None:
+    """Put the browser's camera somewhere known (the server keeps what it sets; the browser follows)."""
+    client.camera.look_at = look_at
+    client.camera.position = position
+    time.sleep(1.0)

@@ -33,6 +33,7 @@ from ._browser import (
     set_slider,
     shoot,
     slider_thumb,
+    steady_camera,
     task_json,
     wait_for,
 )
@@ -48,15 +49,6 @@ if not CHROMIUM.exists():
     )
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
-
-
-def steady_camera(
-    client: Any, position: tuple[float, float, float], look_at: tuple[float, float, float]
-) -> None:
-    """Put the browser's camera somewhere known (the server keeps what it sets; the browser follows)."""
-    client.camera.look_at = look_at
-    client.camera.position = position
-    time.sleep(1.0)
 
 
 def screen_of(client: Any, p_world: np.ndarray) -> tuple[float, float]:

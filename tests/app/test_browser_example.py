@@ -31,6 +31,7 @@ from ._browser import (
     set_number,
     set_slider,
     shoot,
+    steady_camera,
     wait_for,
 )
 from .conftest import free_port
@@ -147,6 +148,10 @@ def test_a_reconstructed_example_from_parts_to_an_exported_dataset(
             wait_for(lambda: int(robot.step.value) == last, what="the last step")
             page.get_by_role("button", name="Render cameras").click()
             page.get_by_text(re.compile(r"rendered \d+ camera\(s\)")).wait_for(timeout=90_000)
+            client = next(iter(app.server.get_clients().values()))
+            c = np.asarray(data.T_world_part[0, 0, 4:], float)
+            eye = c + np.array([0.9, -1.1, 0.8])
+            steady_camera(client, (eye[0], eye[1], eye[2]), (c[0], c[1], c[2]))
             shoot(page, "example_robot")
 
             # Generate 2 episodes from the panel, then export them to a folder.
