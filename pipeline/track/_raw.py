@@ -26,8 +26,12 @@ from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-6"
+RAW_VERSION = "track-raw-7"
 CALIBRATION_FRAMES = 8
+
+
+RNG_SEED = 0
+"""Seed of OpenCV's RNG for a raw pass (RANSAC samples), so that a track is reproducible."""
 
 
 def _sample_frames(info: VideoInfo, n: int) -> list[npt.NDArray[np.uint8]]:
@@ -160,6 +164,10 @@ def raw_pass(
     """
     t0 = time.perf_counter()
     c0 = time.process_time()
+    # OpenCV's RANSAC draws from this thread's global RNG: seeded here, the same video gives
+    # the same track whatever ran in the process before (it did not: a benchmark's result
+    # for one task depended on which tasks it had tracked first).
+    cv2.setRNGSeed(RNG_SEED)
     report(progress, "track", 0, max(info.frames, 1), "fitting the demo camera")
     samples = _sample_frames(info, CALIBRATION_FRAMES)
     cal = calibrate(samples, scene, K, fit_focal=fit_focal)

@@ -48,6 +48,7 @@ SKIP_SKIN = True
 SKIN_LO = np.array([0, 140, 90], np.uint8)  # YCrCb
 SKIN_HI = np.array([255, 175, 125], np.uint8)
 SIFT_CONTRAST = 0.02
+NEVER_FOUND_MAX_EVERY = 32  # frames between full-frame searches for a part never found yet
 BELOW_TABLE_M = 0.03  # a pose sinking a part deeper (or 25% of its size) into the table is false
 
 
@@ -80,6 +81,8 @@ class _Track:
     xy: F32 = field(default_factory=lambda: np.zeros((0, 2), np.float32))
     anchored: int = 0
     lost: int = 0
+    found: bool = False
+    searched: int = -(10**9)
 
 
 @dataclass(frozen=True)
@@ -248,8 +251,11 @@ class Tracker:
                     missing.append(i)
                 continue
             self._adopt(i, fit, obs)
+        missing = [i for i in missing if self._search_due(i)]
         if missing:
             feats = detect_features(gray, self.sift)
+            for i in missing:
+                self.tracks[i].searched = self.frame
             for i, fit in initialise_parts(feats, self.matcher, self.K, missing).items():
                 self._adopt(i, fit, obs)
 
@@ -313,6 +319,20 @@ class Tracker:
         pts, ok = surface.backproject(T, self.K, xy)
         t.points = np.concatenate([t.points, pts[ok]]).astype(np.float32)
         t.xy = np.concatenate([t.xy, xy[ok]]).astype(np.float32)
+
+    def _search_due(self, i: int) -> bool:
+        """Whether part ``i`` gets a full-frame search now.
+
+        A part found before is searched whenever it is wanted. One never found yet (a
+        spurious part of the scan, or one out of view) is searched on a back-off, doubling
+        every 10 frames up to every ``NEVER_FOUND_MAX_EVERY`` frames: its hopeless RANSAC
+        over the whole frame's matches was most of the time of a scene with such parts.
+        """
+        t = self.tracks[i]
+        if t.found:
+            return True
+        every = min(NEVER_FOUND_MAX_EVERY, self.settings.redetect_every * 2 ** (t.lost // 10))
+        return self.frame - t.searched >= every
 
     def _redetect_interval(self, lost: list[int]) -> int:
         """Frames between full-frame searches: ``redetect_every``, doubling over a long loss (at most 8x)."""
@@ -382,7 +402,7 @@ class Tracker:
             if o is not None and o.T_cam_part is not None and self._below_table(i, o.T_cam_part):
                 o = self._reanchor_on_table(gray, i, o.T_cam_part, obs)
             if o is not None and o.T_cam_part is not None:
-                t.T_prev, t.T, t.lost = t.T, o.T_cam_part, 0
+                t.T_prev, t.T, t.lost, t.found = t.T, o.T_cam_part, 0, True
             else:
                 t.lost += 1
                 if t.lost > 1:

@@ -9,6 +9,7 @@ feature goes to the part it resembles most; each part then gets its own
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -23,6 +24,7 @@ F32 = npt.NDArray[np.float32]
 RATIO = 0.8
 MIN_INLIERS = 12
 RANSAC_PX = 4.0
+RANSAC_SAMPLE = 5  # points per minimal sample in cv2.solvePnPRansac (non-P3P solvers)
 KNN = 6
 DUPLICATE_M = 0.01
 
@@ -137,7 +139,7 @@ def solve_pose(
         try:
             ok, rvec, tvec, found = cv2.solvePnPRansac(
                 P, X, K, None,
-                iterationsCount=iterations,
+                iterationsCount=_enough_iterations(len(P), min_inliers, iterations),
                 reprojectionError=threshold_px,
                 confidence=0.999,
                 flags=cv2.SOLVEPNP_SQPNP,
@@ -163,6 +165,20 @@ def solve_pose(
     return PoseFit(
         T, P[inl].astype(np.float32), X[inl].astype(np.float32), float(err.mean()), len(P)
     )
+
+
+def _enough_iterations(n: int, min_inliers: int, cap: int, confidence: float = 0.999) -> int:
+    """RANSAC iterations that find a pose with ``min_inliers`` of ``n`` at ``confidence``.
+
+    A fit with fewer inliers is rejected anyway, so the worst acceptable inlier ratio
+    ``min_inliers / n`` bounds the iterations needed (OpenCV draws 5 points per sample).
+    Few correspondences, most often a part that is not there, then cost a few dozen
+    iterations instead of ``cap`` (OpenCV's loop runs ``cap`` when nothing fits).
+    """
+    w = min(1.0, min_inliers / max(n, 1)) ** RANSAC_SAMPLE
+    if w >= 1.0:
+        return 1
+    return int(min(cap, max(1, math.ceil(math.log(1.0 - confidence) / math.log(1.0 - w)))))
 
 
 class Matcher:

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.track._assets import PartModel, SceneModel
 from pipeline.track.initialise import (
+    RANSAC_SAMPLE,
     Features,
     Matcher,
+    _enough_iterations,
     initialise_parts,
     reprojection_errors,
     solve_pose,
@@ -46,6 +50,30 @@ def test_solve_pose_with_noise_and_outliers() -> None:
     assert again is not None and again.inliers >= fit.inliers - 2
     assert solve_pose(pts[:5], xy[:5], K) is None
     assert np.isinf(reprojection_errors(_pose([0, 0, 0], [0, 0, -1]), pts[:3], xy[:3], K)).all()
+
+
+@given(st.integers(12, 2000), st.integers(6, 60), st.integers(1, 2000))
+def test_ransac_iterations_find_an_acceptable_pose_at_the_confidence(
+    n: int, min_inliers: int, cap: int
+) -> None:
+    k = _enough_iterations(n, min_inliers, cap)
+    assert 1 <= k <= cap
+    w = min(1.0, min_inliers / n) ** RANSAC_SAMPLE
+    if k < cap and w < 1.0:
+        # All k samples miss a clean one at most 0.1% of the time, for the worst pose kept.
+        assert (1.0 - w) ** k <= 1e-3 + 1e-12
+
+
+def test_a_few_correspondences_of_a_part_that_is_not_there_fail_fast() -> None:
+    import time
+
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-0.05, 0.05, (21, 3))
+    xy = rng.uniform(0, 640, (21, 2))  # no pose explains 12 of these
+    t = time.perf_counter()
+    assert solve_pose(pts, xy, K, iterations=1000) is None
+    assert _enough_iterations(21, 12, 1000) < 150
+    assert time.perf_counter() - t < 0.3  # 1000 of OpenCV's iterations took 0.5 s here
 
 
 def test_matching_survives_duplicate_scan_points_and_finds_the_part() -> None:

@@ -185,3 +185,44 @@ def test_bad_inputs_are_clear_errors(toy: Workspace, tmp_path: Path) -> None:
         run_track(ws, use_cache=False)
     # The earlier good track/ is untouched by the failures.
     assert (ws.track_dir / "track.npz").is_file() and good
+
+
+def test_a_part_never_found_is_searched_for_on_a_back_off(toy: Workspace) -> None:
+    """A phantom part (a scan piece that is not in the video) costs few full-frame searches."""
+    import dataclasses
+
+    import cv2
+
+    from pipeline.track._assets import demo_intrinsics, load_scene
+    from pipeline.track.follow import NEVER_FOUND_MAX_EVERY, Tracker
+    from pipeline.track.video import iter_frames, probe_video
+
+    scene = load_scene(toy.assets_dir)
+    rng = np.random.default_rng(0)
+    real = scene.parts[0]
+    phantom = dataclasses.replace(
+        real,
+        index=len(scene.parts),
+        id=999,
+        name="phantom",
+        points=rng.uniform(-0.03, 0.03, (200, 3)).astype(np.float32),
+        descriptors=rng.uniform(0, 255, (200, 128)).astype(np.float32),
+        mesh_path=None,
+    )
+    scene = dataclasses.replace(scene, parts=(*scene.parts, phantom))
+    info = probe_video(toy.demo_path(toy.load()))
+    tracker = Tracker(scene, demo_intrinsics(scene, info.width, info.height, None))
+    searches, found = 0, 0
+    last = tracker.tracks[phantom.index].searched
+    for bgr in iter_frames(info):
+        gray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        obs = tracker.step(gray, bgr)
+        found += obs[real.index].T_cam_part is not None
+        assert obs[phantom.index].T_cam_part is None
+        if tracker.tracks[phantom.index].searched != last:
+            searches += 1
+            last = tracker.tracks[phantom.index].searched
+    frames = tracker.frame + 1
+    # Back-off: every 2, 4, 8, 16 frames over the first 40, then every NEVER_FOUND_MAX_EVERY.
+    assert searches <= 5 + 3 + 2 + 1 + frames // NEVER_FOUND_MAX_EVERY + 1
+    assert found > 0.5 * frames  # the real part is tracked all the same
