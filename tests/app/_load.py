@@ -507,6 +507,19 @@ class _Recorder:
         return out
 
 
+def _logged(
+    fn: Callable[[int], None], log: list[tuple[float, int]], lock: threading.Lock
+) -> Callable[[int], None]:
+    """``fn(frame)``, then ``(time, frame)`` appended to ``log``: when a frame was done."""
+
+    def wrapped(frame: int) -> None:
+        fn(frame)
+        with lock:
+            log.append((time.perf_counter(), int(frame)))
+
+    return wrapped
+
+
 def _instrument(app: App, rec: _Recorder) -> None:
     track: Any = app.panels["track"]
     slider_uuid = track.slider._impl.uuid
@@ -521,22 +534,8 @@ def _instrument(app: App, rec: _Recorder) -> None:
     handlers = app.server._websock_server._incoming_handlers
     handlers.setdefault(_messages.GuiUpdateMessage, []).insert(0, on_message)  # type: ignore[arg-type]
 
-    show_frame = track.show_frame
-
-    def timed_show(frame: int) -> None:
-        show_frame(frame)
-        with rec.lock:
-            rec.shown.append((time.perf_counter(), int(frame)))
-
-    track.show_frame = timed_show
-    draw_image = track._draw_image
-
-    def timed_image(frame: int) -> None:
-        draw_image(frame)
-        with rec.lock:
-            rec.drawn.append((time.perf_counter(), int(frame)))
-
-    track._draw_image = timed_image
+    track.show_frame = _logged(track.show_frame, rec.shown, rec.lock)
+    track._draw_image = _logged(track._draw_image, rec.drawn, rec.lock)
 
     state = app.state
     assert state is not None
