@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -28,6 +29,9 @@ import numpy as np
 import trimesh
 
 ROOT = Path(__file__).resolve().parents[1]
+# Building a full-size example renders its photos offscreen (as `make benchmarks` sets).
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("MENAGERIE_ROOT", str(ROOT.parent / "shared" / "menagerie"))
 sys.path.insert(0, str(ROOT))
 
 from pipeline.geometry.poses import as_matrix  # noqa: E402
