@@ -36,6 +36,7 @@ from ..export import DatasetSpec, RenderedEpisode
 from ..export.physics import PhysicsResult, check_rendered_episode
 from ..progress import ProgressFn, report
 from ..render import EpisodeRenderer, RenderCancelled, RendererConfig, load_plan
+from ._frames import SharedFrames, discard, share, take
 
 STAGE = "generate"
 MAX_WORKER_CRASHES = 2
@@ -86,6 +87,8 @@ class ShardResult:
         setup_seconds: Time spent building the scene and renderer (0 when reused).
         peak_rss_bytes: The worker process's peak resident memory so far.
         pid: The worker's process id.
+        frames: From a local worker, where each episode's frames wait in shared memory
+            (its ``images`` are then empty); empty from a Ray task, whose results carry them.
     """
 
     episodes: tuple[RenderedEpisode, ...]
@@ -94,6 +97,16 @@ class ShardResult:
     setup_seconds: float
     peak_rss_bytes: int
     pid: int
+    frames: tuple[SharedFrames | None, ...] = ()
+
+    def shared(self) -> tuple[SharedFrames | None, ...]:
+        """``frames``, or None per episode when the frames travel in ``episodes``."""
+        return self.frames or tuple(None for _ in self.episodes)
+
+    def discard(self) -> None:
+        """Remove the shared frames of episodes that will not be written."""
+        for frames in self.frames:
+            discard(frames)
 
 
 @dataclass(frozen=True)
@@ -149,6 +162,8 @@ class _SharedFlag:
 
 _RENDERER: tuple[str, EpisodeRenderer] | None = None
 _CANCEL: _SharedFlag | None = None
+_SHARE_FRAMES = False
+"""True in a local pool's workers: frames go back through shared memory (:mod:`._frames`)."""
 
 
 def _config_key(config: RendererConfig) -> str:
@@ -162,8 +177,9 @@ def _init_worker(cancel_flag: Any, lp_threads: int | None) -> None:
     worker killed while it held an Event's lock (it checks the flag every frame) would leave
     every other reader, the parent's ``set`` included, blocked on that lock for good.
     """
-    global _CANCEL
+    global _CANCEL, _SHARE_FRAMES
     _CANCEL = _SharedFlag(cancel_flag)
+    _SHARE_FRAMES = True
     os.environ.setdefault("MUJOCO_GL", "egl")
     if lp_threads is not None:
         os.environ.setdefault("LP_NUM_THREADS", str(lp_threads))
@@ -204,8 +220,15 @@ def render_shard(
     checks: tuple[PhysicsResult | None, ...] = tuple(None for _ in episodes)
     if physics is not None:
         checks = tuple(check_rendered_episode(ep, physics.spec, physics.meshes) for ep in episodes)
+    frames: tuple[SharedFrames | None, ...] = ()
+    if _SHARE_FRAMES and episodes:
+        moved = [share(ep) for ep in episodes]
+        episodes = tuple(ep for ep, _ in moved)
+        frames = tuple(f for _, f in moved)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    return ShardResult(episodes, checks, time.perf_counter() - start, setup, int(peak), os.getpid())
+    return ShardResult(
+        episodes, checks, time.perf_counter() - start, setup, int(peak), os.getpid(), frames
+    )
 
 
 def _ray_render_shard(
@@ -250,7 +273,9 @@ class _Collector:
     ) -> None:
         self.order = [j.index for j in jobs]
         self.pos = 0
-        self.ready: dict[int, tuple[RenderedEpisode, PhysicsResult | None]] = {}
+        self.ready: dict[
+            int, tuple[RenderedEpisode, PhysicsResult | None, SharedFrames | None]
+        ] = {}
         self.physics_passed = 0
         self.sink = sink
         self.progress = progress
@@ -262,11 +287,12 @@ class _Collector:
         self.start = time.perf_counter()
 
     def add(self, result: ShardResult) -> None:
-        for ep, check in zip(result.episodes, result.physics, strict=True):
-            self.ready[ep.index] = (ep, check)
+        for ep, check, frames in zip(result.episodes, result.physics, result.shared(), strict=True):
+            self.ready[ep.index] = (ep, check, frames)
         while self.pos < len(self.order) and self.order[self.pos] in self.ready:
-            ep, check = self.ready.pop(self.order[self.pos])
+            ep, check, frames = self.ready.pop(self.order[self.pos])
             t0 = time.perf_counter()
+            ep = take(ep, frames)
             if check is None:
                 self.sink.write_episode(ep)
             else:
@@ -277,6 +303,12 @@ class _Collector:
             self.written.append(ep.index)
             self.pos += 1
             self.report()
+
+    def discard(self) -> None:
+        """Remove the shared frames of episodes still waiting for an earlier one."""
+        for _, _, frames in self.ready.values():
+            discard(frames)
+        self.ready.clear()
 
     def report(self, message: str | None = None) -> None:
         elapsed = time.perf_counter() - self.start
@@ -443,6 +475,13 @@ def _run_local(
     finally:
         stop.value = True
         pool.shutdown(wait=True, cancel_futures=True)
+        # Episodes rendered but not written (cancelled, or an error): free their frames.
+        for fut in pending:
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                fut.result().discard()
+        for result in finished.values():
+            result.discard()
+        collector.discard()
     if cancelled:
         collector.report("cancelled")
     return cancelled

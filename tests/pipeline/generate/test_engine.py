@@ -16,6 +16,13 @@ from pipeline.task import Workspace
 from ..render._fixture import make_workspace
 
 
+def _segments() -> set[str]:
+    """The shared-memory segments on this machine (``multiprocessing`` names them psm_*)."""
+    from pathlib import Path
+
+    return {p.name for p in Path("/dev/shm").glob("psm_*")}
+
+
 class MemorySink:
     """Keeps episodes in memory, in the order they were written."""
 
@@ -108,10 +115,13 @@ def test_cancel_stops_cleanly_with_whole_episodes_only(
         if event.done >= 1:
             cancel.set()
 
+    before = _segments()
     result = run_episodes(
         config, jobs, sink, workers=1, shard_size=1, progress=on_event, cancel=cancel
     )
     assert result.cancelled
+    # Episodes rendered after the cancel leave no shared-memory frames behind.
+    assert _segments() - before == set()
     assert 1 <= len(sink.episodes) < len(jobs)
     assert [e.index for e in sink.episodes] == [j.index for j in jobs[: len(sink.episodes)]]
     assert all(e.images["demo"].shape[0] == 8 for e in sink.episodes)
