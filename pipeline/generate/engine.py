@@ -463,6 +463,9 @@ def _run_local(
                     )
                 stats.restarts += 1
                 lost = sorted(pending.values())
+                for fut in pending:  # finished just now, but rendered again with the rest
+                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                        fut.result().discard()
                 pending.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
                 pool = start()
