@@ -401,6 +401,13 @@ def _lp_threads(workers: int) -> int:
     return share if share > 1 else 0
 
 
+def _discard_finished(futures: dict[cf.Future[ShardResult], int]) -> None:
+    """Free the shared frames of shards that finished but will not be written."""
+    for fut in futures:
+        if fut.done() and not fut.cancelled() and fut.exception() is None:
+            fut.result().discard()
+
+
 def _run_local(
     config: RendererConfig,
     shards: list[list[EpisodeJob]],
@@ -463,9 +470,7 @@ def _run_local(
                     )
                 stats.restarts += 1
                 lost = sorted(pending.values())
-                for fut in pending:  # finished just now, but rendered again with the rest
-                    if fut.done() and not fut.cancelled() and fut.exception() is None:
-                        fut.result().discard()
+                _discard_finished(pending)  # finished just now, but rendered again with the rest
                 pending.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
                 pool = start()
@@ -479,9 +484,7 @@ def _run_local(
         stop.value = True
         pool.shutdown(wait=True, cancel_futures=True)
         # Episodes rendered but not written (cancelled, or an error): free their frames.
-        for fut in pending:
-            if fut.done() and not fut.cancelled() and fut.exception() is None:
-                fut.result().discard()
+        _discard_finished(pending)
         for result in finished.values():
             result.discard()
         collector.discard()
