@@ -331,13 +331,16 @@ class Tracker:
         t = self.tracks[i]
         if t.found:
             return True
-        every = min(NEVER_FOUND_MAX_EVERY, self.settings.redetect_every * 2 ** (t.lost // 10))
-        return self.frame - t.searched >= every
+        return self.frame - t.searched >= self._back_off(t.lost, NEVER_FOUND_MAX_EVERY)
+
+    def _back_off(self, lost: int, max_every: int) -> int:
+        """``redetect_every`` frames, doubling every 10 frames of a loss, at most ``max_every``."""
+        return min(max_every, self.settings.redetect_every * 2 ** max(0, lost // 10))
 
     def _redetect_interval(self, lost: list[int]) -> int:
         """Frames between full-frame searches: ``redetect_every``, doubling over a long loss (at most 8x)."""
         longest = min(self.tracks[i].lost for i in lost) if lost else 0
-        return self.settings.redetect_every * min(8, 2 ** max(0, longest // 10))
+        return self._back_off(longest, 8 * self.settings.redetect_every)
 
     def _sink(self, i: int, T_cam_part: F64) -> float:
         """How deep (m, > 0) ``T_cam_part`` puts part ``i``'s lowest point under the table."""
