@@ -30,6 +30,18 @@ SHOTS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
 """Where :func:`shoot` saves screenshots (the README shows them)."""
 
 
+def sync_playwright_or_skip() -> Any:
+    """Playwright's sync API; skips the calling test module when Chromium or Playwright is missing."""
+    import pytest
+
+    if not CHROMIUM.exists():
+        pytest.skip(
+            "Chromium is not installed at /usr/bin/chromium (apt install chromium)",
+            allow_module_level=True,
+        )
+    return pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+
+
 def wait_for(predicate: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

@@ -34,6 +34,7 @@ from ._browser import (
     shoot,
     slider_thumb,
     steady_camera,
+    sync_playwright_or_skip,
     task_json,
     wait_for,
 )
@@ -42,13 +43,7 @@ from .conftest import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-if not CHROMIUM.exists():
-    pytest.skip(
-        "Chromium is not installed at /usr/bin/chromium (apt install chromium)",
-        allow_module_level=True,
-    )
-
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+sync_api = sync_playwright_or_skip()
 
 
 def screen_of(client: Any, p_world: np.ndarray) -> tuple[float, float]:

@@ -32,19 +32,14 @@ from ._browser import (
     set_slider,
     shoot,
     steady_camera,
+    sync_playwright_or_skip,
     wait_for,
 )
 from .conftest import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-if not CHROMIUM.exists():
-    pytest.skip(
-        "Chromium is not installed at /usr/bin/chromium (apt install chromium)",
-        allow_module_level=True,
-    )
-
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+sync_api = sync_playwright_or_skip()
 
 FLOW_BOUND_S = 180.0
 """The issue's bound on a browser flow on 2 cores."""
