@@ -37,10 +37,14 @@ from ..export.physics import PhysicsResult, check_rendered_episode
 from ..progress import ProgressFn, report
 from ..render import EpisodeRenderer, RenderCancelled, RendererConfig, load_plan
 from ._frames import SharedFrames, discard, share, take
+from ._pool import close_pool
 
 STAGE = "generate"
 MAX_WORKER_CRASHES = 2
 """Pools restarted after a worker died before the run gives up."""
+SHUTDOWN_GRACE_S = 60.0
+"""Seconds a local worker gets to exit at the end of a run before it is killed (a worker
+stops at its next frame once the run ends; building a renderer on a slow host takes a few)."""
 
 
 class EpisodeSink(Protocol):
@@ -472,7 +476,7 @@ def _run_local(
                 lost = sorted(pending.values())
                 _discard_finished(pending)  # finished just now, but rendered again with the rest
                 pending.clear()
-                pool.shutdown(wait=False, cancel_futures=True)
+                close_pool(pool, 0.0)  # the survivors' shards are rendered again too
                 pool = start()
                 todo = deque(lost + list(todo))
             while next_done in finished:
@@ -482,7 +486,7 @@ def _run_local(
         cancelled = True
     finally:
         stop.value = True
-        pool.shutdown(wait=True, cancel_futures=True)
+        close_pool(pool, SHUTDOWN_GRACE_S)
         # Episodes rendered but not written (cancelled, or an error): free their frames.
         _discard_finished(pending)
         for result in finished.values():

@@ -136,19 +136,24 @@ def test_a_worker_killed_mid_run_is_replaced_and_its_episodes_rendered_again(
 
     import psutil
 
+    def _workers() -> list[psutil.Process]:
+        children = psutil.Process().children(recursive=True)
+        return [p for p in children if "spawn_main" in " ".join(p.cmdline())]
+
     killed: list[int] = []
 
     def on_event(event: ProgressEvent) -> None:
         if event.done >= 1 and not killed:
-            # A worker of this run (a child of this process) dies as if out of memory.
-            children = psutil.Process().children(recursive=True)
-            victim = next(p for p in children if "spawn_main" in " ".join(p.cmdline()))
+            # A worker of this run (not a leftover of an earlier test) dies as if out of memory.
+            victim = next(p for p in _workers() if p.pid not in earlier)
             killed.append(victim.pid)
             os.kill(victim.pid, signal.SIGKILL)
 
     sink = MemorySink()
+    earlier = {p.pid for p in _workers()}
     result = run_episodes(config, jobs, sink, workers=2, shard_size=1, progress=on_event)
     assert killed and not result.cancelled and result.restarts == 1
+    assert [p.pid for p in _workers() if p.pid not in earlier] == []  # every pool is closed
     assert [e.index for e in sink.episodes] == [0, 1, 3, 4]
     for a, b in zip(one_worker.episodes, sink.episodes, strict=True):
         assert np.array_equal(a.images["demo"], b.images["demo"])
