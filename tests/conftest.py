@@ -77,3 +77,34 @@ def copy_task(tmp_path: Path) -> Callable[[Path], Path]:
         return dst
 
     return copy
+
+
+EXIT_GRACE_S = 120.0
+"""Seconds the test process may take to exit after the session before it is ended."""
+_EXIT_STATUS = pytest.StashKey[int]()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """End the process if it has not exited ``EXIT_GRACE_S`` after the session.
+
+    pytest-timeout fails a hung test but cannot end the thread that hung, and the
+    interpreter's exit joins some threads (a process pool's manager thread) with no limit:
+    one hang would then hold CI until its own limit instead of failing in minutes.
+    """
+    status = config.stash.get(_EXIT_STATUS, 1)
+
+    def _end() -> None:
+        print(
+            f"\nconftest: the test process had not exited {EXIT_GRACE_S:.0f} s after the session; ending it"
+        )
+        os._exit(status or 1)
+
+    import threading
+
+    watchdog = threading.Timer(EXIT_GRACE_S, _end)
+    watchdog.daemon = True
+    watchdog.start()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
