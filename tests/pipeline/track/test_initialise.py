@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
@@ -9,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.track._assets import PartModel, SceneModel
 from pipeline.track.initialise import (
+    RANSAC_PX,
     RANSAC_SAMPLE,
     Features,
     Matcher,
@@ -72,8 +74,15 @@ def test_a_few_correspondences_of_a_part_that_is_not_there_fail_fast() -> None:
     xy = rng.uniform(0, 640, (21, 2))  # no pose explains 12 of these
     t = time.perf_counter()
     assert solve_pose(pts, xy, K, iterations=1000) is None
+    capped = time.perf_counter() - t
     assert _enough_iterations(21, 12, 1000) < 150
-    assert time.perf_counter() - t < 0.3  # 1000 of OpenCV's iterations took 0.5 s here
+    # Against OpenCV's own 1000 iterations on the same machine (no wall-time constant).
+    t = time.perf_counter()
+    cv2.solvePnPRansac(
+        pts, xy, K, None, iterationsCount=1000, reprojectionError=RANSAC_PX, confidence=0.999,
+        flags=cv2.SOLVEPNP_SQPNP,
+    )  # fmt: skip
+    assert capped < 0.5 * (time.perf_counter() - t)
 
 
 def test_matching_survives_duplicate_scan_points_and_finds_the_part() -> None:
