@@ -156,6 +156,9 @@ def main() -> int:
         "--root", type=Path, default=None, help="work folder (default: a temp folder, removed)"
     )
     args = parser.parse_args()
+    if args.scaling_episodes < 4:
+        # With 2 workers and fewer than 2 episodes each, there is no steady state to time.
+        parser.error("--scaling-episodes must be at least 4 (2 per worker)")
 
     from pipeline.errors import R2R2RError
     from pipeline.generate import run_generate
