@@ -15,6 +15,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
 import shutil  # noqa: E402
+import threading  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
 import pytest  # noqa: E402
@@ -89,7 +90,8 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 
     pytest-timeout fails a hung test but cannot end the thread that hung, and the
     interpreter's exit joins some threads (a process pool's manager thread) with no limit:
-    one hang would then hold CI until its own limit instead of failing in minutes.
+    one hang would then hold CI until its own limit instead of failing in minutes. The
+    status is non-zero even after a passing session: a hang at exit is a bug.
     """
     status = config.stash.get(_EXIT_STATUS, 1)
 
@@ -98,8 +100,6 @@ def pytest_unconfigure(config: pytest.Config) -> None:
             f"\nconftest: the test process had not exited {EXIT_GRACE_S:.0f} s after the session; ending it"
         )
         os._exit(status or 1)
-
-    import threading
 
     watchdog = threading.Timer(EXIT_GRACE_S, _end)
     watchdog.daemon = True
