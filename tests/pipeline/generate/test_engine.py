@@ -131,14 +131,19 @@ def test_cancel_stops_cleanly_with_whole_episodes_only(
 def test_a_worker_killed_mid_run_is_replaced_and_its_episodes_rendered_again(
     config: RendererConfig, jobs: list[EpisodeJob], one_worker: MemorySink
 ) -> None:
+    import contextlib
     import os
     import signal
 
     import psutil
 
     def _workers() -> list[psutil.Process]:
-        children = psutil.Process().children(recursive=True)
-        return [p for p in children if "spawn_main" in " ".join(p.cmdline())]
+        out = []
+        for p in psutil.Process().children(recursive=True):
+            with contextlib.suppress(psutil.Error):  # gone (or a zombie) since the listing
+                if p.status() != psutil.STATUS_ZOMBIE and "spawn_main" in " ".join(p.cmdline()):
+                    out.append(p)
+        return out
 
     killed: list[int] = []
 
