@@ -38,6 +38,10 @@ SUPERVOXELS_PER_DIAGONAL = 40
 COLOUR_UNIT = 45.0
 CREASE_UNIT_DEG = 75.0
 MIN_PART_FRACTION = 0.03
+CARVE_REACH = 0.5
+"""A carve's points sample the carved surface every half supervoxel
+(:func:`carve_points`); a leaf is carved when most of its points lie within this
+many supervoxel sizes of them."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +58,7 @@ class Hierarchy:
         children: ``(M, 2)`` the two nodes each merge joins.
         scale: ``(leaves + M,)`` scale of each node (0 for leaves).
         size: ``(leaves + M,)`` points under each node.
+        xyz: ``(N, 3)`` the points, world frame, metres.
     """
 
     leaves: int
@@ -62,6 +67,14 @@ class Hierarchy:
     children: I64
     scale: F64
     size: I64
+    xyz: F64
+
+    @property
+    def centre(self) -> F64:
+        """``(leaves, 3)`` mean point of each leaf, world frame, metres."""
+        out = np.zeros((self.leaves, 3))
+        np.add.at(out, self.point_leaf, self.xyz)
+        return out / np.maximum(np.bincount(self.point_leaf, minlength=self.leaves), 1)[:, None]
 
     @property
     def nodes(self) -> int:
@@ -212,6 +225,7 @@ def build_hierarchy(xyz: npt.ArrayLike, rgb: npt.ArrayLike, normal: npt.ArrayLik
         children=np.asarray(children, np.int64).reshape(-1, 2),
         scale=np.asarray(scales, np.float64),
         size=np.asarray(sizes, np.int64),
+        xyz=xyz,
     )
 
 
@@ -314,7 +328,9 @@ def apply_edits(
     ``merge``: the parts holding the named groups become one. ``split``: the
     part holding the group is split at that group (a part's own root group
     splits into its two children). ``rename``: sets the name. ``assign``:
-    sets the role (``table``/``background`` parts get no meshes).
+    sets the role (``table``/``background`` parts get no meshes). ``carve``:
+    the leaves most of whose points lie within :data:`CARVE_REACH` supervoxels
+    of the edit's points become a new part, taken out of the parts that held them.
 
     Raises:
         R2R2RError: for an unknown group id or an edit missing its name/role.
@@ -331,6 +347,15 @@ def apply_edits(
         return best
 
     for e in edits:
+        if e.op == "carve":
+            inside = carved_leaves(h, np.asarray(e.points, np.float64))
+            if not inside:
+                continue
+            for p in parts:
+                p.leaves -= inside
+            parts = [p for p in parts if p.leaves]
+            parts.append(PartDraft(e.name or "carved", "part", _cover(h, inside), inside))
+            continue
         nodes = [_node(t, h) for t in e.groups]
         if e.op == "merge":
             targets: list[PartDraft] = []
@@ -374,6 +399,44 @@ def apply_edits(
     return parts
 
 
+def _cover(h: Hierarchy, leaves: set[int]) -> list[int]:
+    """The highest nodes whose leaves all lie in ``leaves`` (their union is ``leaves``)."""
+    full = np.zeros(h.nodes, bool)
+    full[list(leaves)] = True
+    for m, (a, b) in enumerate(h.children):
+        full[h.leaves + m] = full[a] and full[b]
+    par = h.parent()
+    top = full & ~np.where(par >= 0, full[np.maximum(par, 0)], False)
+    return np.flatnonzero(top).tolist()
+
+
+def leaf_spacing(h: Hierarchy) -> float:
+    """The supervoxel size, metres: the median distance from a leaf's centre to its nearest."""
+    if h.leaves < 2:
+        return 0.0
+    d, _ = cKDTree(h.centre).query(h.centre, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def carve_points(h: Hierarchy, leaves: Sequence[int] | set[int]) -> F64:
+    """``(K, 3)`` points that sample the surface of ``leaves`` every half supervoxel, world, metres."""
+    pts = h.xyz[np.isin(h.point_leaf, list(leaves))]
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    cell = max(leaf_spacing(h) / 2, 1e-6)
+    _, first = np.unique(np.floor(pts / cell).astype(np.int64), axis=0, return_index=True)
+    return pts[np.sort(first)]
+
+
+def carved_leaves(h: Hierarchy, points: F64) -> set[int]:
+    """The leaves most of whose points lie within :data:`CARVE_REACH` supervoxels of ``(K, 3)`` points."""
+    if len(points) == 0 or h.leaves == 0:
+        return set()
+    d, _ = cKDTree(np.asarray(points, np.float64).reshape(-1, 3)).query(h.xyz)
+    near = np.bincount(h.point_leaf, weights=d <= CARVE_REACH * leaf_spacing(h), minlength=h.leaves)
+    return set(np.flatnonzero(near > 0.5 * np.bincount(h.point_leaf, minlength=h.leaves)).tolist())
+
+
 def part_labels(h: Hierarchy, parts: Sequence[PartDraft]) -> I64:
     """``(N,)`` index into ``parts`` of each point (-1 where its part is table/background)."""
     leaf_part = np.full(h.leaves, -1, np.int64)
@@ -413,6 +476,7 @@ def load_hierarchy(assets: Path) -> Hierarchy:
         doc = json.loads((assets / "hierarchy.json").read_text())
         with np.load(assets / "points.npz") as f:
             group = np.asarray(f["group"], np.int64)
+            xyz = np.asarray(f["xyz"], np.float64)
     except (OSError, KeyError, ValueError) as exc:
         raise R2R2RError(
             f"cannot read the part hierarchy in {assets} ({exc}); run 'r2r2r reconstruct' again"
@@ -440,9 +504,10 @@ def load_hierarchy(assets: Path) -> Hierarchy:
     _, leaf_object = np.unique(obj_root[:leaves], return_inverse=True)
     return Hierarchy(
         leaves=leaves,
-        point_leaf=np.where(group >= 0, group, 0)[group >= 0],
+        point_leaf=group[group >= 0],
         leaf_object=leaf_object.reshape(-1).astype(np.int64),
         children=children,
         scale=scale,
         size=size,
+        xyz=xyz[group >= 0],
     )

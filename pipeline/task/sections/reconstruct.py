@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from ._base import Positive, StrictModel, Xyz
 
@@ -24,12 +24,28 @@ class ScaleHint(StrictModel):
 
 
 class PartEdit(StrictModel):
-    """One user edit of the part hierarchy, re-applied on every re-run, in order."""
+    """One user edit of the part hierarchy, re-applied on every re-run, in order.
 
-    op: Literal["rename", "merge", "split", "assign"]
-    groups: list[str] = Field(min_length=1)
+    ``rename``/``merge``/``split``/``assign`` name hierarchy groups (``g<k>`` ids).
+    ``carve`` names places instead: the object surface at ``points`` (world
+    frame at scan time, metres) becomes a part of its own, taken out of whatever
+    parts held it. Group ids change when the scan is reconstructed again; places
+    do not, so the split that ``r2r2r track --split-by-motion`` finds survives re-runs.
+    """
+
+    op: Literal["rename", "merge", "split", "assign", "carve"]
+    groups: list[str] = Field(default_factory=list)
+    points: list[Xyz] = Field(default_factory=list)
     name: str | None = None
     role: Literal["part", "table", "background"] | None = None
+
+    @model_validator(mode="after")
+    def _names_what_it_edits(self) -> PartEdit:
+        if self.op == "carve" and not self.points:
+            raise ValueError("a 'carve' part edit needs points")
+        if self.op != "carve" and not self.groups:
+            raise ValueError(f"a '{self.op}' part edit needs at least one group")
+        return self
 
 
 class ReconstructSettings(StrictModel):

@@ -13,6 +13,7 @@ from pipeline.errors import R2R2RError
 from pipeline.reconstruct.groups import (
     apply_edits,
     build_hierarchy,
+    carve_points,
     cut,
     group_id,
     part_labels,
@@ -102,10 +103,48 @@ def test_hierarchy_round_trips_through_its_files(tmp_path):
     xyz, rgb, n = _scene()
     h = build_hierarchy(xyz, rgb, n)
     (tmp_path / "hierarchy.json").write_text(json.dumps(hierarchy_json(h, 0.5)))
-    np.savez(tmp_path / "points.npz", group=np.r_[h.point_leaf, [-1, -1]].astype(np.int32))
+    np.savez(
+        tmp_path / "points.npz",
+        group=np.r_[h.point_leaf, [-1, -1]].astype(np.int32),
+        xyz=np.r_[xyz, [[9.0, 9.0, 9.0], [9.0, 9.0, 9.0]]].astype(np.float32),
+    )
     back = load_hierarchy(tmp_path)
+    assert np.allclose(back.centre, h.centre, atol=1e-6)
+    assert np.array_equal(back.point_leaf, h.point_leaf)
     for s in (0.2, 0.5, 1.0):
         assert np.array_equal(cut(back, s), cut(h, s))
     assert [sorted(p.leaves) for p in parts_at(back, 1.0)] == [
         sorted(p.leaves) for p in parts_at(h, 1.0)
     ]
+
+
+def test_carve_takes_a_place_out_of_its_part_and_survives_a_new_hierarchy():
+    """A carve names places, not group ids: a re-run of reconstruct (other points, other ids)
+    carves the same surface."""
+    xyz, rgb, n = _box([0, 0, 0.05], 0.1, 40000, [200, 200, 200])
+    h = build_hierarchy(xyz, rgb, n)
+    front = np.flatnonzero(h.centre[:, 0] > 0.045)  # the +x face, one colour with the rest
+    points = carve_points(h, front)
+    edit = PartEdit(op="carve", points=[tuple(c) for c in points], name="door")
+    parts = apply_edits(h, parts_at(h, 0.5), [edit])
+    assert [p.name for p in parts][-1] == "door" and len(parts) == 2
+    labels = part_labels(h, parts)
+    on_face = xyz[:, 0] > 0.049
+    assert np.mean(labels[on_face] == 1) > 0.95 and np.mean(labels[xyz[:, 0] < 0.03] == 0) > 0.99
+    door = parts[-1]
+    assert set().union(*(h.leaves_under(k).tolist() for k in door.nodes)) == door.leaves
+
+    # Another scan of the same box: resampled points, the world a fifth of a supervoxel off
+    # (a re-run's table frame), a shifted supervoxel grid, new ids.
+    xyz2, rgb2, n2 = _box([0.0006, -0.0006, 0.05], 0.1, 36000, [200, 200, 200], seed=5)
+    h2 = build_hierarchy(xyz2, rgb2, n2)
+    labels2 = part_labels(h2, apply_edits(h2, parts_at(h2, 0.5), [edit]))
+    assert np.mean(labels2[xyz2[:, 0] > 0.0505] == 1) > 0.9
+    assert np.mean(labels2[xyz2[:, 0] < 0.03] == 0) > 0.99
+
+
+def test_an_edit_without_what_it_edits_is_refused():
+    with pytest.raises(ValueError, match="needs points"):
+        PartEdit(op="carve")
+    with pytest.raises(ValueError, match="at least one group"):
+        PartEdit(op="merge", name="x")
