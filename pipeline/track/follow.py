@@ -11,6 +11,12 @@ table is known, a pose that sinks a part into it is physically impossible: the
 part is re-matched around that pose lifted onto the table (it is most often
 being set down), and counts as lost when that fails, so a drifting track ends
 instead of going on under the table.
+
+A part that the scan's features barely find (a small handle seen at a slant)
+is found again from its own video: while it is tracked well, SIFT features
+inside its outline are kept every few frames with their 3D points on its mesh
+(the same camera and light, so they match where the scan's do not). A child
+never found starts where its parent holds it in the scan.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import numpy.typing as npt
 from ._assets import SceneModel
 from ._model import PartSurface
 from .initialise import (
+    DUPLICATE_M,
     Features,
     Matcher,
     PoseFit,
@@ -50,6 +57,10 @@ SKIN_HI = np.array([255, 175, 125], np.uint8)
 SIFT_CONTRAST = 0.02
 NEVER_FOUND_MAX_EVERY = 32  # frames between full-frame searches for a part never found yet
 BELOW_TABLE_M = 0.03  # a pose sinking a part deeper (or 25% of its size) into the table is false
+KEY_EVERY = 10  # frames between captures of a well-tracked part's own-video features
+KEY_MAX = 600  # own-video features kept per part (the newest)
+KEY_MIN = 20  # inliers of a pose whose features are kept; features needed to find a part by them
+KEY_RATIO = 0.8
 
 
 @dataclass(frozen=True)
@@ -83,6 +94,11 @@ class _Track:
     lost: int = 0
     found: bool = False
     searched: int = -(10**9)
+    seeded: bool = False
+    key_points: F32 = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    key_desc: F32 = field(default_factory=lambda: np.zeros((0, 128), np.float32))
+    key_last: int = -(10**9)
+    T_rel_parent: F64 | None = None
 
 
 @dataclass(frozen=True)
@@ -134,6 +150,11 @@ class Tracker:
         )
         self.sift_roi = cv2.SIFT.create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
         self.tracks = {p.index: _Track() for p in scene.parts}
+        self._T_parent_child = {
+            p.index: np.linalg.inv(scene.parts[p.parent].T_world_part_scan) @ p.T_world_part_scan
+            for p in scene.parts
+            if p.parent is not None
+        }
         self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in scene.parts}
         self._hull = {
             p.index: (
@@ -249,6 +270,8 @@ class Tracker:
             if fit is None:
                 if prev is None or prev.T_cam_part is None:
                     missing.append(i)
+                elif t.seeded:
+                    self._replenish(i, prev.T_cam_part)  # flow is all a seeded part has
                 continue
             self._adopt(i, fit, obs)
         missing = [i for i in missing if self._search_due(i)]
@@ -258,6 +281,134 @@ class Tracker:
                 self.tracks[i].searched = self.frame
             for i, fit in initialise_parts(feats, self.matcher, self.K, missing).items():
                 self._adopt(i, fit, obs)
+        for i in missing:
+            if i not in obs or obs[i].T_cam_part is None:
+                fit = self._find_by_keys(gray, i, obs)
+                if fit is not None:
+                    self._adopt(i, fit, obs)
+                else:
+                    self._seed_from_parent(gray, i, obs)
+
+    def _roi(
+        self, gray: npt.NDArray[np.uint8], i: int, T: F64, grow: float
+    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], float] | None:
+        """The crop around part ``i`` at ``T`` (its size times ``grow`` added), upscaled if small.
+
+        Returns:
+            The crop, its ``(x0, y0)`` origin and its scale, or None when out of view.
+        """
+        p = self._hull[i] @ T[:3, :3].T + T[:3, 3]
+        front = p[:, 2] > 1e-3
+        if front.sum() < 3:
+            return None
+        uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
+        h, w = gray.shape
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        margin = grow * float(max(hi - lo)) + 12
+        x0, y0 = np.maximum(lo - margin, 0).astype(int)
+        x1, y1 = np.minimum(hi + margin, [w, h]).astype(int)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return None
+        crop = gray[y0:y1, x0:x1]
+        scale = float(np.clip(ROI_PX / max(x1 - x0, y1 - y0), 1.0, 3.0))
+        if scale > 1.0:
+            crop = np.asarray(
+                cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC), np.uint8
+            )
+        return crop, np.array([x0, y0], np.float32), scale
+
+    def _keep_keys(self, i: int, T: F64) -> None:
+        """Add the SIFT features inside part ``i``'s outline at ``T`` to its own-video model."""
+        t = self.tracks[i]
+        surface = self.surfaces.get(i)
+        gray = self._gray
+        if surface is None or gray is None or self.frame - t.key_last < KEY_EVERY:
+            return
+        t.key_last = self.frame
+        roi = self._roi(gray, i, T, 0.0)
+        if roi is None:
+            return
+        crop, origin, scale = roi
+        feats = detect_features(crop, self.sift_roi)
+        if len(feats.xy) == 0:
+            return
+        xy = feats.xy.astype(np.float64) / scale + origin
+        pts, ok = surface.backproject(T, self.K, xy)
+        if not ok.any():
+            return
+        t.key_points = np.concatenate([t.key_points, pts[ok]])[-KEY_MAX:].astype(np.float32)
+        t.key_desc = np.concatenate([t.key_desc, feats.descriptors[ok]])[-KEY_MAX:].astype(
+            np.float32
+        )
+
+    def _find_by_keys(
+        self, gray: npt.NDArray[np.uint8], i: int, obs: dict[int, Observation]
+    ) -> PoseFit | None:
+        """Find lost part ``i`` by its own-video features, near where its parent (or it) last was."""
+        t = self.tracks[i]
+        if len(t.key_points) < KEY_MIN or t.T is None:
+            return None
+        par = self.scene.parts[i].parent
+        po = obs.get(par) if par is not None else None
+        T = t.T
+        if po is not None and po.T_cam_part is not None and t.T_rel_parent is not None:
+            T = po.T_cam_part @ t.T_rel_parent
+        roi = self._roi(gray, i, T, 0.6)
+        if roi is None:
+            return None
+        crop, origin, scale = roi
+        feats = detect_features(crop, self.sift_roi)
+        if len(feats.xy) < 6:
+            return None
+        knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(feats.descriptors, t.key_desc, k=4)
+        pairs = []
+        for m in knn:
+            if not m:
+                continue
+            # The same spot is kept from several frames: the ratio test's rival is the
+            # nearest feature of another spot.
+            p0 = t.key_points[m[0].trainIdx]
+            rival = next(
+                (o for o in m[1:] if np.sum((t.key_points[o.trainIdx] - p0) ** 2) > DUPLICATE_M**2),
+                None,
+            )
+            if rival is None or m[0].distance < KEY_RATIO * rival.distance:
+                pairs.append((m[0].queryIdx, m[0].trainIdx))
+        if len(pairs) < 6:
+            return None
+        q, k = np.asarray(pairs, np.intp).T
+        xy = feats.xy[q] / scale + origin
+        return solve_pose(t.key_points[k], xy, self.K, guess=None, iterations=500)
+
+    def _seed_from_parent(
+        self, gray: npt.NDArray[np.uint8], i: int, obs: dict[int, Observation]
+    ) -> None:
+        """Start a child part that its own features cannot find where its parent holds it.
+
+        A drawer front or a tap handle seen at a slant has too few matching features,
+        but before the demo moves it, it sits on its parent as in the scan. Flow points
+        anchored on its mesh at that pose carry it from there; a pose from them is a
+        measurement, the seed is not. Tried once per part.
+        """
+        t = self.tracks[i]
+        par = self.scene.parts[i].parent
+        if t.found or t.seeded or par is None:
+            return
+        po = obs.get(par)
+        if po is None or po.T_cam_part is None:
+            return
+        t.seeded = True
+        T = po.T_cam_part @ self._T_parent_child[i]
+        fit = self._anchor_roi(gray, i, T)
+        if fit is not None:
+            self._adopt(i, fit, obs)
+            return
+        t.points, t.xy = t.points[:0], t.xy[:0]
+        self._replenish(i, T)
+        if len(t.points) < self.settings.min_points // 2:
+            t.points, t.xy = t.points[:0], t.xy[:0]
+            return
+        t.T, t.T_prev, t.lost = T, None, 0
 
     def _adopt(self, i: int, fit: PoseFit, obs: dict[int, Observation]) -> None:
         """Take a re-matched fit; flow points it agrees with (within ``FLOW_KEEP_PX``) stay.
@@ -406,6 +557,8 @@ class Tracker:
                 o = self._reanchor_on_table(gray, i, o.T_cam_part, obs)
             if o is not None and o.T_cam_part is not None:
                 t.T_prev, t.T, t.lost, t.found = t.T, o.T_cam_part, 0, True
+                if o.inliers >= KEY_MIN:
+                    self._keep_keys(i, o.T_cam_part)
             else:
                 t.lost += 1
                 if t.lost > 1:
@@ -415,6 +568,12 @@ class Tracker:
                 obs[i] = Observation(
                     None, 0, 0 if o is None else o.candidates, float("inf"), "none"
                 )
+        for i, t in self.tracks.items():
+            par = self.scene.parts[i].parent
+            T_child = obs[i].T_cam_part
+            T_par = self.tracks[par].T if par is not None and not self.tracks[par].lost else None
+            if T_child is not None and T_par is not None:
+                t.T_rel_parent = np.linalg.inv(T_par) @ T_child
         self._prev_gray = gray
         return obs
 
