@@ -6,10 +6,13 @@ rotation error median <= 1 deg and p95 <= 3 deg; translation error median <=
 hands in the bimanual task); grasp frame within 3 frames; joint axis error <=
 3 deg and the right type; speed >= 10 fps (2 cores, 640x480, hands included).
 
-The assets come from ``pipeline.reconstruct`` when it is installed (the articulated
-examples cut at part scale 0.3, as a user sets it so the moving piece is a part), else from
+The assets come from ``pipeline.reconstruct`` when it is installed, else from
 the ground-truth fixture ``tests/pipeline/track/gt_assets.py`` (said in the
-output). The reconstructed world is aligned to the ground-truth world by the
+output). Parts come from the task's default cut, then ``--parts motion`` (the
+default) tracks as ``r2r2r track --split-by-motion`` does: a piece the demo moves on
+its own (the drawer, the faucet handle) is carved into a part and the task is
+reconstructed and tracked again. ``--parts cut`` instead cuts the articulated
+examples at part scale 0.3, as a user would with the slider. The reconstructed world is aligned to the ground-truth world by the
 similarity that maps the reconstructed scan cameras onto the true ones, and
 each part's frame by its scan-time pose, before errors are taken.
 
@@ -53,7 +56,7 @@ def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nd
     return s, R, mu_d - s * R @ mu_s
 
 
-def _assets(ws: Workspace, which: str) -> str:
+def _assets(ws: Workspace, which: str, parts: str) -> str:
     try:
         run_reconstruct = importlib.import_module("pipeline.reconstruct").run_reconstruct
     except (ImportError, AttributeError):
@@ -65,7 +68,7 @@ def _assets(ws: Workspace, which: str) -> str:
 
         scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
         task = ws.load()
-        if scene["joints"] and task.reconstruct.cut_scale > ARTICULATED_CUT:
+        if parts == "cut" and scene["joints"] and task.reconstruct.cut_scale > ARTICULATED_CUT:
             # The part review a user does in the app: at the default cut the drawer (the
             # faucet handle) stays one part with its cabinet (body); docs/formats.md.
             task.reconstruct.cut_scale = ARTICULATED_CUT
@@ -217,12 +220,19 @@ def main() -> int:
         help="assets from pipeline.reconstruct (default, when installed) or the ground-truth fixture",
     )
     ap.add_argument(
+        "--parts",
+        default="motion",
+        choices=("motion", "cut"),
+        help="split parts by the demo's motion (default) or cut the articulated examples at 0.3",
+    )
+    ap.add_argument(
         "--root", default=None, help="where the example tasks are built (default: a temp folder)"
     )
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     from pipeline.synthetic import build_example
     from pipeline.track import run_track
+    from pipeline.track.motion_split import split_by_motion
 
     root = Path(args.root) if args.root else Path(tempfile.mkdtemp(prefix="r2r2r-bench-track-"))
     results = {}
@@ -230,12 +240,17 @@ def main() -> int:
     source = ""
     for name in args.tasks.split(","):
         ws = build_example(name, root / name, size=args.size)
-        source = _assets(ws, args.assets)
+        source = _assets(ws, args.assets, args.parts)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                run_track(ws, use_cache=False)
+                if args.parts == "motion" and source == "pipeline.reconstruct":
+                    _, added = split_by_motion(ws, use_cache=False)
+                    if added:
+                        print(f"{name:18s} split by motion: new part(s) {', '.join(added)}")
+                else:
+                    run_track(ws, use_cache=False)
             except R2R2RError as exc:
                 print(f"{name:18s} FAILED: {exc}", flush=True)
                 failed.append(name)

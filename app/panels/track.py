@@ -2,7 +2,10 @@
 
 Edits land in ``task.track``: ``fixes`` (a pose set by dragging a part with the
 gizmo at one frame) and ``bad`` (frame ranges marked wrong). Scrubbing itself
-never writes ``task.json``.
+never writes ``task.json``. "Split parts by motion" runs the stage as
+``r2r2r track --split-by-motion`` does: a piece the demo moves on its own (a
+drawer, a handle) becomes a part (a ``carve`` part edit), reconstruct runs again,
+then track.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from pipeline.task.sections import BadRange, FrameRange, Pose, PoseFix
 
 from .._scene import draw_hand, draw_outline, hand_segments, outline_points, part_mesh
 from ..artifacts import PartInfo, Track, colour, load_events, load_hands, load_parts, load_track
-from ..jobs import stage_function
+from ..jobs import Available, pipeline_function, stage_function
 from ..state import ArtifactChange, TaskChange
 from ..video import FrameCache
 from ._base import Panel, StageControls, stage_runner
@@ -48,9 +51,12 @@ class TrackPanel(Panel):
 
     def build(self) -> None:
         gui = self.gui
-        self.controls = StageControls(
-            self, "track", stage_runner(self, "track", lambda: stage_function("track"))
+        self.split = gui.add_checkbox(
+            "Split parts by motion",
+            False,
+            hint="make each piece the demo moves on its own a part, re-run reconstruct, track again",
         )
+        self.controls = StageControls(self, "track", stage_runner(self, "track", self._function))
         self.data: Track | None = None
         self.parts: list[PartInfo | None] = []
         self.video: FrameCache | None = None
@@ -115,6 +121,11 @@ class TrackPanel(Panel):
         self.load()
 
     # Data.
+    def _function(self) -> Available:
+        if self.split.value:
+            return pipeline_function("track.motion_split", "split_by_motion")
+        return stage_function("track")
+
     def load(self) -> None:
         """(Re)read track outputs and the demo video; rebuild the 3D parts."""
         ws = self.ctx.ws

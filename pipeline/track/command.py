@@ -16,15 +16,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-cache", action="store_true", help="re-run the video pass even if cached"
     )
+    parser.add_argument(
+        "--split-by-motion",
+        action="store_true",
+        help="make each piece the demo moves on its own (a drawer, a handle) a part: adds "
+        "'carve' part edits to task.json, re-runs reconstruct, then tracks again",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
+    from .motion_split import split_by_motion
     from .stage import TrackWarning, run_track
 
     ws = Workspace.open(args.task)
+    added: list[str] = []
     with warnings.catch_warnings(record=True) as caught, tqdm_progress("track") as progress:
         warnings.simplefilter("always", TrackWarning)
-        result = run_track(ws, progress=progress, use_cache=not args.no_cache)
+        if args.split_by_motion:
+            result, added = split_by_motion(ws, progress=progress, use_cache=not args.no_cache)
+        else:
+            result = run_track(ws, progress=progress, use_cache=not args.no_cache)
+    if args.split_by_motion:
+        print(
+            f"split by motion: new part(s) {', '.join(added)} (carve edits in task.json)"
+            if added
+            else "split by motion: the demo moves no piece of a part on its own; nothing changed"
+        )
     for w in caught:
         if issubclass(w.category, TrackWarning):
             print(f"warning: {w.message}")

@@ -40,6 +40,7 @@ from .hands import (
     onset_and_stop,
     surface_depth,
 )
+from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
 from .smooth import SmoothedTrack, confidence, low_confidence_segments, smooth_track
 from .video import probe_video
 
@@ -48,6 +49,7 @@ STAGE = "track"
 MIN_HAND_FRAMES = 0.05  # a hand seen in fewer frames than this fraction counts as never seen
 STATIC_DEG = 2.0
 STATIC_FRAC = 0.03
+JOINT_FIT_FRAC = 0.08  # a joint whose misfit is under this fraction of the child's size drives it
 
 
 class TrackWarning(UserWarning):
@@ -70,6 +72,8 @@ class TrackResult:
         low_confidence: Number of low-confidence segments.
         warnings: Sentences for the user.
         cached: Whether the raw pass came from the cache.
+        moving_pieces: Pieces of parts that the demo moves on their own (see
+            :mod:`.motion_split`); empty when every part moves as one.
     """
 
     frames: int
@@ -83,6 +87,7 @@ class TrackResult:
     low_confidence: int
     warnings: tuple[str, ...]
     cached: bool
+    moving_pieces: tuple[MovingPiece, ...] = ()
 
 
 def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]:
@@ -305,6 +310,31 @@ def run_track(
     for i in unfound:
         T_cam[:, i] = T_cam_world @ scene.parts[i].T_world_part_scan
 
+    # 2b. Pieces the demo moves on their own; a part never found rides on its parent.
+    T_rigid = T_cam.copy()
+    tracked = {p.index for p in scene.parts if p.index not in unfound}
+    for i in unfound:
+        par = scene.parts[i].parent
+        if par is not None and par not in unfound:
+            T_pc = (
+                np.linalg.inv(scene.parts[par].T_world_part_scan) @ scene.parts[i].T_world_part_scan
+            )
+            T_rigid[:, i] = T_cam[:, par] @ T_pc
+            tracked.add(i)
+        else:
+            T_rigid[:, i] = np.nan  # where the scan left it says nothing of the demo
+    still = [i for i in sorted(tracked) if _is_static(T_rigid[:, i], scene.parts[i].size)]
+    pieces = find_moving_pieces(
+        ws.assets_dir, task.reconstruct.cut_scale, task.reconstruct.part_edits, scene, T_rigid,
+        info, K, list(zip(raw.hand_frames.tolist(), raw.hand_xy, strict=True)), raw.hands_every,
+        still,
+    )  # fmt: skip
+    if pieces:
+        messages.append(
+            f"the demo moves {_pieces_text(pieces)} on its own; run 'r2r2r track --split-by-motion' "
+            "to make each a part (a 'carve' part edit), or split it in the app's parts panel"
+        )
+
     # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
     joints: list[tuple[PartModel, PartModel, Joint]] = []
     for child in scene.parts:
@@ -316,7 +346,7 @@ def run_track(
         hints = _axis_hints(parent)
         joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w, hints)
         joints.append((parent, child, joint))
-        if joint.type != "fixed" and joint.residual < 0.05 * child.size and child.index not in pins:
+        if joint.type != "fixed" and joint.residual < JOINT_FIT_FRAC * child.size and child.index not in pins:
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
 
     # 4. Confidence against the final track, and the low-confidence segments.
@@ -351,10 +381,17 @@ def run_track(
     T_world = cam.T_world_cam[None, None] @ T_cam
 
     if all(onset_and_stop(T_world[:, p.index], p.size) is None for p in scene.parts):
-        raise R2R2RError(
+        if pieces:
+            raise NothingMovesError(
+                f"no part moves in the demo video, but it moves {_pieces_text(pieces)} on its own; "
+                "run 'r2r2r track --split-by-motion' to make that a part, then it is tracked",
+                pieces,
+            )
+        raise NothingMovesError(
             "no part moves in the demo video; record a demonstration in which the object is moved "
             "(if only a piece of an object moves, a drawer or a handle, cut the parts finer: "
-            "task.reconstruct.cut_scale or the app's scale slider, then reconstruct again)"
+            "task.reconstruct.cut_scale or the app's scale slider, then reconstruct again)",
+            (),
         )
 
     # 5. Hands: keypoints, 3D, grasped part and grasp/release frames.
@@ -423,6 +460,15 @@ def run_track(
         "K": K.tolist(),
         "K_source": raw.K_source,
         "warnings": messages,
+        "moving_pieces": [
+            {
+                "parts": list(m.parts),
+                "fraction": m.fraction,
+                "score": m.score,
+                "points": len(m.points),
+            }
+            for m in pieces
+        ],
     }
     events_doc = {
         "hands": [
@@ -475,6 +521,14 @@ def run_track(
         low_confidence=len(low),
         warnings=tuple(messages),
         cached=cached,
+        moving_pieces=tuple(pieces),
+    )
+
+
+def _pieces_text(pieces: list[MovingPiece]) -> str:
+    return " and ".join(
+        f"a piece of {'+'.join(m.parts) or 'the scan'} ({m.fraction:.0%} of its object)"
+        for m in pieces
     )
 
 

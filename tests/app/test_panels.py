@@ -173,6 +173,19 @@ def test_a_failing_stage_shows_its_error_and_the_app_lives(running_app: App) -> 
     assert not controls.run_button.disabled
 
 
+def test_split_by_motion_switches_the_track_stage_function(running_app: App) -> None:
+    from pipeline.track import run_track
+    from pipeline.track.motion_split import split_by_motion
+
+    panel: Any = running_app.panels["track"]
+    assert panel._function().fn is run_track
+    panel.split.value = True
+    try:
+        assert panel._function().fn is split_by_motion
+    finally:
+        panel.split.value = False
+
+
 def test_generate_settings_and_rate(running_app: App) -> None:
     panel: Any = running_app.panels["generate"]
     panel.episodes.value = 2

@@ -1,0 +1,89 @@
+"""Parts from the demo's motion, on real reconstructions of the synthetic examples.
+
+At the default cut the ``open_drawer`` drawer is one part with its cabinet (its front is
+flush with the cabinet and has no colour edge the groups can cut); the demo shows it moving.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.geometry import as_matrix
+from pipeline.reconstruct import run_reconstruct
+from pipeline.synthetic import build_example
+from pipeline.task import Workspace
+from pipeline.track.motion_split import split_by_motion
+
+pytestmark = pytest.mark.slow
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    cos = abs(float(a @ b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(min(cos, 1.0))))
+
+
+@pytest.fixture(scope="module")
+def drawer(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
+    src = build_example("open_drawer", size="small")
+    root = tmp_path_factory.mktemp("motion") / "open_drawer"
+    shutil.copytree(src.root, root)
+    ws = Workspace.open(root)
+    run_reconstruct(ws)
+    return ws
+
+
+def test_the_drawer_is_carved_off_its_cabinet_by_the_demo_motion_and_tracked(
+    drawer: Workspace,
+) -> None:
+    before = json.loads((drawer.assets_dir / "parts.json").read_text())["parts"]
+    assert [p["name"] for p in before if p["role"] == "part"] == ["part_0"]
+
+    _, added = split_by_motion(drawer, use_cache=False)
+
+    assert added == ["moving"]
+    (edit,) = drawer.load().reconstruct.part_edits
+    assert edit.op == "carve" and edit.name == "moving" and len(edit.points) > 100
+    parts = {
+        p["name"]: p for p in json.loads((drawer.assets_dir / "parts.json").read_text())["parts"]
+    }
+    assert set(parts) == {"part_0", "moving"} and parts["moving"]["parent"] == parts["part_0"]["id"]
+
+    tr = np.load(drawer.track_dir / "track.npz")
+    gt = np.load(drawer.ground_truth_dir / "demo.npz")
+    scene = json.loads((drawer.ground_truth_dir / "scene.json").read_text())
+    names = [str(n) for n in gt["part_names"]]
+    order = [parts[n]["id"] for n in ("part_0", "moving")]
+    ids = [int(i) for i in tr["part_ids"]]
+    cab, mov = (ids.index(i) for i in order)
+    T = as_matrix(tr["T_cam_part"])
+    T_gt = as_matrix(gt["T_cam_part"])
+    # In the camera frame (the same camera in both): the drawer slides out as in the truth,
+    # the cabinet stays.
+    move = T[-1, mov, :3, 3] - T[0, mov, :3, 3]
+    move_gt = T_gt[-1, names.index("drawer"), :3, 3] - T_gt[0, names.index("drawer"), :3, 3]
+    assert _angle_deg(move, move_gt) < 5.0
+    assert abs(np.linalg.norm(move) / np.linalg.norm(move_gt) - 1.0) < 0.15
+    assert np.linalg.norm(T[-1, cab, :3, 3] - T[0, cab, :3, 3]) < 0.01
+    assert tr["valid"][:, mov].mean() > 0.95
+
+    events = json.loads((drawer.track_dir / "events.json").read_text())
+    (joint,) = events["joints"]
+    assert joint["type"] == "prismatic" and joint["child"] == "moving"
+    R_cam_world = np.linalg.inv(as_matrix(tr["T_world_cam"]))[:3, :3]
+    R_cam_world_gt = np.linalg.inv(as_matrix(gt["T_world_cam"]))[:3, :3]
+    axis_gt = R_cam_world_gt @ np.asarray(scene["joints"][0]["axis_world"])
+    assert _angle_deg(R_cam_world @ np.asarray(joint["axis_world"]), axis_gt) < 5.0
+    assert [h["part"] for h in events["hands"]] == ["moving"]
+    # Split once: the carved part moves as one, so the second track finds no new piece.
+    report = json.loads((drawer.track_dir / "report.json").read_text())
+    assert report["moving_pieces"] == []
+
+
+def test_a_rigid_object_moved_whole_has_no_moving_piece(staged_toy: Path) -> None:
+    report = json.loads((staged_toy / "track" / "report.json").read_text())
+    assert report["moving_pieces"] == []
