@@ -431,7 +431,7 @@ class PartsPanel(Panel):
     def _show_edits(self) -> None:
         edits = self.state.task.reconstruct.part_edits
         lines = [
-            f"{i + 1}. {e.op} {', '.join(e.groups)}"
+            f"{i + 1}. {e.op} {', '.join(e.groups) or f'{len(e.points)} places'}"
             + (f" → {e.name}" if e.name else "")
             + (f" as {e.role}" if e.role else "")
             for i, e in enumerate(edits)

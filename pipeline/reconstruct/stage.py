@@ -14,6 +14,7 @@ import os
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,9 +28,11 @@ from ..errors import R2R2RError
 from ..geometry.poses import from_matrix, pose
 from ..progress import ProgressFn, report
 from ..task import Workspace, inputs_digest, require_upstream, write_manifest
+from ..task.sections.reconstruct import ReconstructSettings
+from ._geometry import Geometry, geometry_key, load_geometry, save_geometry
 from .dense import fuse
 from .groups import apply_edits, build_hierarchy, group_id, hierarchy_json, part_labels, parts_at
-from .images import load_scan
+from .images import ScanImages, load_scan
 from .meshes import View, grasp_mesh, render_asset, submesh, write_render_mesh
 from .sfm import run_sfm
 from .table_frame import camera_centres, find_table, largest_object_extent, metric_scale
@@ -131,48 +134,22 @@ def _build(
     scan = load_scan(ws.scan_path(), work / "images", settings.max_image_px)
     warnings += [f"dropped {d}" for d in scan.dropped]
     step("images")
-    sfm = run_sfm(scan, work / "sfm", cancel=cancel)
-    reg = sfm.registered
-    missing = [n for n, r in zip(sfm.names, reg, strict=True) if not r]
-    if missing:
-        warnings.append(f"{len(missing)} images not registered: {', '.join(missing[:8])}")
-    step("sfm")
-
-    T_sfm = sfm.T_cam_sfm[reg]
-    frame = find_table(sfm.xyz, T_sfm)
-    hint = settings.scale
-    scale, source = metric_scale(hint, frame, T_sfm)
-    if hint is None:
-        warnings.append(
-            "no scale hint in task.reconstruct.scale: assumed the camera was 0.4 m from the objects; "
-            "set two points and their distance, or the objects' extent, for true metres"
-        )
-    T_cw = _cams_world(T_sfm, frame, scale)
-    xyz = frame.to_world(sfm.xyz, scale)
-    lo, hi, inside = object_box(xyz, camera_centres(T_cw))
-    step("table")
-
-    names = [n for n, r in zip(sfm.names, reg, strict=True) if r]
-    dense = fuse(scan.folder, names, sfm.K[reg], sfm.dist_k1[reg], T_cw, (lo, hi), cancel=cancel)
-    mesh = dense.mesh
-    voxel = dense.voxel
-    if hint is not None and hint.kind == "object_extent":
-        labels, _, _ = mesh.cluster_connected_triangles()
-        tri = np.asarray(mesh.triangles)
-        comp = np.zeros(len(mesh.vertices), np.int64)
-        comp[tri.reshape(-1)] = np.repeat(np.asarray(labels, np.int64), 3)
-        extent = largest_object_extent(np.asarray(mesh.vertices), comp)
-        if extent <= 0:
-            raise R2R2RError(
-                "task.reconstruct.scale is 'object_extent' but no object was found; use 'two_points'"
-            )
-        factor = hint.distance_m / extent
-        scale, source = scale * factor, "object_extent"
-        T_cw[:, :3, 3] *= factor
-        xyz = xyz * factor
-        mesh.scale(factor, center=np.zeros(3))
-        voxel *= factor
-    step("dense")
+    key = geometry_key(ws, settings)
+    cached = ws.cache_dir / "reconstruct_geometry.npz"
+    geo = load_geometry(cached, key)
+    from_cache = geo is not None and geo.names == scan.names
+    if geo is None or not from_cache:
+        geo = _scan_geometry(scan, work, settings, cancel, step)
+        save_geometry(cached, key, geo)
+    else:
+        for name in ("sfm", "table", "dense"):
+            step(name)
+    warnings += list(geo.warnings)
+    reg = geo.registered
+    names = [n for n, r in zip(geo.names, reg, strict=True) if r]
+    T_cw, xyz, inside, voxel = geo.T_cam_world, geo.xyz, geo.inside, geo.voxel
+    scale, source, frame = geo.scale, geo.scale_source, geo.frame
+    mesh = geo.mesh()
 
     pts = np.asarray(mesh.vertices)
     rgb = np.clip(np.asarray(mesh.vertex_colors) * 255, 0, 255).astype(np.uint8)
@@ -191,7 +168,7 @@ def _build(
             K=K,
             T_cam_world=T,
         )
-        for n, K, k1, T in zip(names, sfm.K[reg], sfm.dist_k1[reg], T_cw, strict=True)
+        for n, K, k1, T in zip(names, geo.K[reg], geo.dist_k1[reg], T_cw, strict=True)
     ]
     occluders = o3d.t.geometry.RaycastingScene()
     occluders.add_triangles(
@@ -275,7 +252,7 @@ def _build(
     np.savez(
         out / "features.npz",
         xyz=xyz.astype(np.float32),
-        descriptors=sfm.descriptors,
+        descriptors=geo.descriptors,
         part=feat_part,
     )
     leaf = h.point_leaf.astype(np.int32)
@@ -283,7 +260,7 @@ def _build(
     np.savez(
         out / "points.npz",
         xyz=np.r_[pts, xyz[bg]].astype(np.float32),
-        rgb=np.r_[rgb, sfm.rgb[bg]].astype(np.uint8),
+        rgb=np.r_[rgb, geo.rgb[bg]].astype(np.uint8),
         group=np.r_[leaf, np.full(int(bg.sum()), -1, np.int32)],
         normal=np.r_[nrm, np.zeros((int(bg.sum()), 3))].astype(np.float32),
     )
@@ -303,13 +280,13 @@ def _build(
     )
     images = []
     k = 0
-    for n, r in zip(sfm.names, reg, strict=True):
+    for n, r in zip(geo.names, reg, strict=True):
         if r:
             images.append(
                 {
                     "file": n,
                     "registered": True,
-                    "K": sfm.K[reg][k].tolist(),
+                    "K": geo.K[reg][k].tolist(),
                     "T_world_cam": from_matrix(np.linalg.inv(T_cw[k])).tolist(),
                 }
             )
@@ -322,7 +299,7 @@ def _build(
     result = ReconstructResult(
         registered=int(reg.sum()),
         images=len(reg),
-        mean_reprojection_px=sfm.mean_reprojection_px,
+        mean_reprojection_px=geo.mean_reprojection_px,
         sparse_points=len(xyz),
         dense_points=len(pts),
         parts=names_out,
@@ -340,9 +317,10 @@ def _build(
             "mean_reprojection_px": round(result.mean_reprojection_px, 4),
             "sparse_points": result.sparse_points,
             "dense_points": result.dense_points,
-            "stereo_pairs": dense.pairs,
-            "sfm_models": sfm.models,
-            "features_per_image": sfm.features_per_image,
+            "stereo_pairs": geo.stereo_pairs,
+            "sfm_models": geo.sfm_models,
+            "features_per_image": geo.features_per_image,
+            "geometry_from_cache": from_cache,
             "parts_found": len(names_out),
             "parts": list(names_out),
             "scale_source": source,
@@ -350,6 +328,88 @@ def _build(
         },
     )
     return result
+
+
+def _scan_geometry(
+    scan: ScanImages,
+    work: Path,
+    settings: ReconstructSettings,
+    cancel: threading.Event | None,
+    step: Callable[[str], None],
+) -> Geometry:
+    """SfM, the table frame and metric scale, the object box and the dense surface."""
+    warnings: list[str] = []
+    t0 = time.perf_counter()
+    sfm = run_sfm(scan, work / "sfm", cancel=cancel)
+    reg = sfm.registered
+    missing = [n for n, r in zip(sfm.names, reg, strict=True) if not r]
+    if missing:
+        warnings.append(f"{len(missing)} images not registered: {', '.join(missing[:8])}")
+    step("sfm")
+
+    T_sfm = sfm.T_cam_sfm[reg]
+    frame = find_table(sfm.xyz, T_sfm)
+    hint = settings.scale
+    scale, source = metric_scale(hint, frame, T_sfm)
+    if hint is None:
+        warnings.append(
+            "no scale hint in task.reconstruct.scale: assumed the camera was 0.4 m from the objects; "
+            "set two points and their distance, or the objects' extent, for true metres"
+        )
+    T_cw = _cams_world(T_sfm, frame, scale)
+    xyz = frame.to_world(sfm.xyz, scale)
+    lo, hi, inside = object_box(xyz, camera_centres(T_cw))
+    step("table")
+
+    names = [n for n, r in zip(sfm.names, reg, strict=True) if r]
+    dense = fuse(scan.folder, names, sfm.K[reg], sfm.dist_k1[reg], T_cw, (lo, hi), cancel=cancel)
+    mesh = dense.mesh
+    voxel = dense.voxel
+    if hint is not None and hint.kind == "object_extent":
+        labels, _, _ = mesh.cluster_connected_triangles()
+        tri = np.asarray(mesh.triangles)
+        comp = np.zeros(len(mesh.vertices), np.int64)
+        comp[tri.reshape(-1)] = np.repeat(np.asarray(labels, np.int64), 3)
+        extent = largest_object_extent(np.asarray(mesh.vertices), comp)
+        if extent <= 0:
+            raise R2R2RError(
+                "task.reconstruct.scale is 'object_extent' but no object was found; use 'two_points'"
+            )
+        factor = hint.distance_m / extent
+        scale, source = scale * factor, "object_extent"
+        T_cw[:, :3, 3] *= factor
+        xyz = xyz * factor
+        mesh.scale(factor, center=np.zeros(3))
+        voxel *= factor
+    step("dense")
+    return Geometry(
+        names=tuple(sfm.names),
+        registered=reg,
+        K=sfm.K,
+        dist_k1=sfm.dist_k1,
+        T_cam_world=T_cw,
+        plane_sfm=frame.plane_sfm,
+        R_world_sfm=frame.R_world_sfm,
+        origin_sfm=frame.origin_sfm,
+        table_inliers=frame.inliers,
+        scale=float(scale),
+        scale_source=source,
+        xyz=xyz,
+        rgb=sfm.rgb,
+        descriptors=sfm.descriptors,
+        inside=inside,
+        mean_reprojection_px=sfm.mean_reprojection_px,
+        vertices=np.asarray(mesh.vertices),
+        triangles=np.asarray(mesh.triangles, np.int64),
+        colours=np.asarray(mesh.vertex_colors),
+        normals=np.asarray(mesh.vertex_normals),
+        voxel=float(voxel),
+        stereo_pairs=dense.pairs,
+        sfm_models=sfm.models,
+        features_per_image=sfm.features_per_image,
+        warnings=tuple(warnings),
+        seconds={"geometry": round(time.perf_counter() - t0, 3)},
+    )
 
 
 def _cams_world(T_cam_sfm: F64, frame: Any, scale: float) -> F64:

@@ -129,3 +129,31 @@ def test_mug_example_assets_are_accurate_and_loadable(reconstructed_mug):
     assert feats["descriptors"].shape == (len(feats["xyz"]), 128)
     assert set(np.unique(feats["part"])) <= {-1, *range(len(real))}
     assert np.sum(feats["part"] >= 0) > 50
+
+
+@pytest.mark.slow
+def test_a_part_edit_reuses_the_scan_geometry(reconstructed_mug, tmp_path):
+    """A new cut re-runs only the part steps: the same world frame and group ids, in seconds."""
+    import json
+    import shutil
+
+    root = tmp_path / "mug"
+    shutil.copytree(reconstructed_mug, root)
+    ws = Workspace.open(root)
+    before = {f: (ws.assets_dir / f).read_text() for f in ("cameras.json", "hierarchy.json")}
+    task = ws.load()
+    task.reconstruct.cut_scale = 0.3
+    ws.save(task)
+    result = run_reconstruct(ws)
+    report = json.loads((ws.assets_dir / "report.json").read_text())
+    assert report["geometry_from_cache"] is True
+    assert result.seconds["sfm"] < 1.0 and result.seconds["dense"] < 1.0
+    assert (ws.assets_dir / "cameras.json").read_text() == before["cameras.json"]
+    hierarchy = json.loads((ws.assets_dir / "hierarchy.json").read_text())
+    assert hierarchy["cut_scale"] == 0.3
+    assert hierarchy["groups"] == json.loads(before["hierarchy.json"])["groups"]
+    # Other photos are another scan: the geometry is made again.
+    photo = sorted((root / "inputs" / "scan").iterdir())[0]
+    photo.unlink()
+    run_reconstruct(ws)
+    assert json.loads((ws.assets_dir / "report.json").read_text())["geometry_from_cache"] is False
