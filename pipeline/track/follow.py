@@ -57,6 +57,7 @@ SKIN_HI = np.array([255, 175, 125], np.uint8)
 SIFT_CONTRAST = 0.02
 NEVER_FOUND_MAX_EVERY = 32  # frames between full-frame searches for a part never found yet
 BELOW_TABLE_M = 0.03  # a pose sinking a part deeper (or 25% of its size) into the table is false
+SEAT_PX = 2.5  # median error of a child's first matches under its scan seat that takes the seat
 KEY_EVERY = 10  # frames between captures of a well-tracked part's own-video features
 KEY_MAX = 600  # own-video features kept per part (the newest)
 KEY_MIN = 20  # inliers of a pose whose features are kept; features needed to find a part by them
@@ -279,8 +280,10 @@ class Tracker:
             feats = detect_features(gray, self.sift)
             for i in missing:
                 self.tracks[i].searched = self.frame
-            for i, fit in initialise_parts(feats, self.matcher, self.K, missing).items():
-                self._adopt(i, fit, obs)
+            found = initialise_parts(feats, self.matcher, self.K, missing)
+            # Parents first: a child's seat on its parent needs the parent's pose.
+            for i in sorted(found, key=lambda k: self.scene.parts[k].parent is not None):
+                self._adopt(i, self._prefer_seat(i, found[i], obs), obs)
         for i in missing:
             if i not in obs or obs[i].T_cam_part is None:
                 fit = self._find_by_keys(gray, i, obs)
@@ -380,6 +383,28 @@ class Tracker:
         xy = feats.xy[q] / scale + origin
         return solve_pose(t.key_points[k], xy, self.K, guess=None, iterations=500)
 
+    def _prefer_seat(self, i: int, fit: PoseFit, obs: dict[int, Observation]) -> PoseFit:
+        """A child found for the first time: its scan seat on the parent, if that explains the fit.
+
+        A few matches on a small part leave its pose loose (the faucet handle came out
+        14 deg off from 13 inliers); when the pose the parent gives it in the scan puts
+        those matches where they are seen, that pose is the likelier one.
+        """
+        t = self.tracks[i]
+        par = self.scene.parts[i].parent
+        if t.found or par is None:
+            return fit
+        po = obs.get(par)
+        if po is None or po.T_cam_part is None:
+            return fit
+        seat = po.T_cam_part @ self._T_parent_child[i]
+        err = reprojection_errors(seat, fit.points, fit.xy, self.K)
+        if not np.median(err) < SEAT_PX:
+            return fit
+        return PoseFit(
+            seat, fit.points, fit.xy, float(np.mean(np.minimum(err, 1e3))), fit.candidates
+        )
+
     def _seed_from_parent(
         self, gray: npt.NDArray[np.uint8], i: int, obs: dict[int, Observation]
     ) -> None:
@@ -401,7 +426,7 @@ class Tracker:
         T = po.T_cam_part @ self._T_parent_child[i]
         fit = self._anchor_roi(gray, i, T)
         if fit is not None:
-            self._adopt(i, fit, obs)
+            self._adopt(i, self._prefer_seat(i, fit, obs), obs)
             return
         t.points, t.xy = t.points[:0], t.xy[:0]
         self._replenish(i, T)

@@ -274,9 +274,9 @@ def run_track(
     unfound = [p.index for p in scene.parts if not bool(found[p.index])]
     if unfound:
         messages.append(
-            f"part(s) {', '.join(names[i] for i in unfound)} never found in the demo video; they are kept "
-            "where the scan saw them with confidence 0 (film them in view, or merge/remove them in the "
-            "reconstruct part edits)"
+            f"part(s) {', '.join(names[i] for i in unfound)} never found in the demo video; they ride on "
+            "their parent as in the scan (or stay where the scan saw them) with confidence 0 (film them "
+            "in view, or merge/remove them in the reconstruct part edits)"
         )
     report(progress, STAGE, F, F, "smoothing")
 
@@ -307,22 +307,24 @@ def run_track(
     if pins or bad:
         smoothed = _smooth_all(raw, scene.parts, pins, bad)
         T_cam = np.stack([s.T for s in smoothed], axis=1)
-    for i in unfound:
-        T_cam[:, i] = T_cam_world @ scene.parts[i].T_world_part_scan
-
-    # 2b. Pieces the demo moves on their own; a part never found rides on its parent.
-    T_rigid = T_cam.copy()
+    # A part never found rides on its parent as in the scan (a piece the cut split off a
+    # body, a handle too small to find); one without a tracked parent stays where the scan
+    # saw it. Either way it has no valid frame and confidence 0.
     tracked = {p.index for p in scene.parts if p.index not in unfound}
+    T_rigid = T_cam.copy()  # the same, NaN for the parts with no track at all
     for i in unfound:
         par = scene.parts[i].parent
         if par is not None and par not in unfound:
             T_pc = (
                 np.linalg.inv(scene.parts[par].T_world_part_scan) @ scene.parts[i].T_world_part_scan
             )
-            T_rigid[:, i] = T_cam[:, par] @ T_pc
+            T_cam[:, i] = T_rigid[:, i] = T_cam[:, par] @ T_pc
             tracked.add(i)
         else:
-            T_rigid[:, i] = np.nan  # where the scan left it says nothing of the demo
+            T_cam[:, i] = T_cam_world @ scene.parts[i].T_world_part_scan
+            T_rigid[:, i] = np.nan
+
+    # 2b. Pieces the demo moves on their own.
     still = [i for i in sorted(tracked) if _is_static(T_rigid[:, i], scene.parts[i].size)]
     pieces = find_moving_pieces(
         ws.assets_dir, task.reconstruct.cut_scale, task.reconstruct.part_edits, scene, T_rigid,
@@ -346,7 +348,11 @@ def run_track(
         hints = _axis_hints(parent)
         joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w, hints)
         joints.append((parent, child, joint))
-        if joint.type != "fixed" and joint.residual < JOINT_FIT_FRAC * child.size and child.index not in pins:
+        if (
+            joint.type != "fixed"
+            and joint.residual < JOINT_FIT_FRAC * child.size
+            and child.index not in pins
+        ):
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
 
     # 4. Confidence against the final track, and the low-confidence segments.
