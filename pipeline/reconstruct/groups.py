@@ -18,7 +18,7 @@ merge/split/rename/assign edits on top of a cut.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -418,7 +418,7 @@ def leaf_spacing(h: Hierarchy) -> float:
     return float(np.median(d[:, 1]))
 
 
-def carve_points(h: Hierarchy, leaves: Sequence[int] | set[int]) -> F64:
+def carve_points(h: Hierarchy, leaves: Collection[int]) -> F64:
     """``(K, 3)`` points that sample the surface of ``leaves`` every half supervoxel, world, metres."""
     pts = h.xyz[np.isin(h.point_leaf, list(leaves))]
     if len(pts) == 0:

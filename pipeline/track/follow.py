@@ -220,27 +220,12 @@ class Tracker:
         part = self.scene.parts[i]
         if len(part.points) < 6:
             return None
-        p = part.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
-        front = p[:, 2] > 1e-3
-        if front.sum() < 6:
+        roi = self._roi(gray, part.points.astype(np.float64), T, 0.2, min_front=6)
+        if roi is None:
             return None
-        uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
-        h, w = gray.shape
-        lo, hi = uv.min(axis=0), uv.max(axis=0)
-        side = float(max(hi - lo))
-        margin = 0.2 * side + 12
-        x0, y0 = np.maximum(lo - margin, 0).astype(int)
-        x1, y1 = np.minimum(hi + margin, [w, h]).astype(int)
-        if x1 - x0 < 8 or y1 - y0 < 8:
-            return None
-        crop = gray[y0:y1, x0:x1]
-        scale = float(np.clip(ROI_PX / max(x1 - x0, y1 - y0), 1.0, 3.0))
-        if scale > 1.0:
-            crop = np.asarray(
-                cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC), np.uint8
-            )
+        crop, origin, scale, side = roi
         feats = detect_features(crop, self.sift_roi)
-        feats = Features(feats.xy / scale + np.array([x0, y0], np.float32), feats.descriptors)
+        feats = Features(feats.xy / scale + origin, feats.descriptors)
         matcher = self.part_matchers[i]
         qi, ti = matcher.match(feats)
         if len(qi) < 6:
@@ -293,21 +278,24 @@ class Tracker:
                     self._seed_from_parent(gray, i, obs)
 
     def _roi(
-        self, gray: npt.NDArray[np.uint8], i: int, T: F64, grow: float
-    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], float] | None:
-        """The crop around part ``i`` at ``T`` (its size times ``grow`` added), upscaled if small.
+        self, gray: npt.NDArray[np.uint8], points: F64, T: F64, grow: float, min_front: int = 3
+    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], float, float] | None:
+        """The crop around ``(M, 3)`` part points at ``T`` (``grow`` times their size added),
+        upscaled if small.
 
         Returns:
-            The crop, its ``(x0, y0)`` origin and its scale, or None when out of view.
+            The crop, its ``(x0, y0)`` origin, its scale and the points' size in pixels, or
+            None when out of view.
         """
-        p = self._hull[i] @ T[:3, :3].T + T[:3, 3]
+        p = points @ T[:3, :3].T + T[:3, 3]
         front = p[:, 2] > 1e-3
-        if front.sum() < 3:
+        if front.sum() < min_front:
             return None
         uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
         h, w = gray.shape
         lo, hi = uv.min(axis=0), uv.max(axis=0)
-        margin = grow * float(max(hi - lo)) + 12
+        side = float(max(hi - lo))
+        margin = grow * side + 12
         x0, y0 = np.maximum(lo - margin, 0).astype(int)
         x1, y1 = np.minimum(hi + margin, [w, h]).astype(int)
         if x1 - x0 < 8 or y1 - y0 < 8:
@@ -318,7 +306,7 @@ class Tracker:
             crop = np.asarray(
                 cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC), np.uint8
             )
-        return crop, np.array([x0, y0], np.float32), scale
+        return crop, np.array([x0, y0], np.float32), scale, side
 
     def _keep_keys(self, i: int, T: F64) -> None:
         """Add the SIFT features inside part ``i``'s outline at ``T`` to its own-video model."""
@@ -328,10 +316,10 @@ class Tracker:
         if surface is None or gray is None or self.frame - t.key_last < KEY_EVERY:
             return
         t.key_last = self.frame
-        roi = self._roi(gray, i, T, 0.0)
+        roi = self._roi(gray, self._hull[i], T, 0.0)
         if roi is None:
             return
-        crop, origin, scale = roi
+        crop, origin, scale, _ = roi
         feats = detect_features(crop, self.sift_roi)
         if len(feats.xy) == 0:
             return
@@ -356,10 +344,10 @@ class Tracker:
         T = t.T
         if po is not None and po.T_cam_part is not None and t.T_rel_parent is not None:
             T = po.T_cam_part @ t.T_rel_parent
-        roi = self._roi(gray, i, T, 0.6)
+        roi = self._roi(gray, self._hull[i], T, 0.6)
         if roi is None:
             return None
-        crop, origin, scale = roi
+        crop, origin, scale, _ = roi
         feats = detect_features(crop, self.sift_roi)
         if len(feats.xy) < 6:
             return None
