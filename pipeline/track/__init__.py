@@ -5,6 +5,7 @@ from .camera import CameraEstimate, estimate_camera
 from .follow import Observation, Tracker, TrackerSettings
 from .hands import GraspEvent, HandDetection, HandDetector, nearest_part, onset_and_stop
 from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
+from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces, split_by_motion
 from .smooth import SmoothedTrack, SmoothSettings, confidence, low_confidence_segments, smooth_track
 from .stage import TrackResult, TrackWarning, run_track
 from .video import VideoInfo, iter_frames, probe_video
@@ -17,6 +18,8 @@ __all__ = [
     "HandDetector",
     "Joint",
     "Matcher",
+    "MovingPiece",
+    "NothingMovesError",
     "Observation",
     "PoseFit",
     "SmoothSettings",
@@ -30,6 +33,7 @@ __all__ = [
     "constrain",
     "detect_features",
     "estimate_camera",
+    "find_moving_pieces",
     "fit_joint",
     "initialise_parts",
     "iter_frames",
@@ -40,4 +44,5 @@ __all__ = [
     "run_track",
     "smooth_track",
     "solve_pose",
+    "split_by_motion",
 ]

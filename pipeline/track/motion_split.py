@@ -3,17 +3,17 @@
 The part groups of ``reconstruct`` come from colour and shape, so a drawer
 front flush with its cabinet, or a handle the colour of its tap, can stay one
 part with its body. The demo shows what the groups cannot: which surface moves.
-Every leaf of the part hierarchy is carried through the video on the tracked
-pose of the part that holds it, and the video is compared with the first frame
-where it lands: a leaf that moves with its part looks the same, one that moves
-on its own (or stays while its part moves) does not. Pixels near a detected
-hand, and surface hidden in the first frame or behind another part, are left out; connected moving leaves form a
-piece, grown a little into surface the first frame did not see.
+Every leaf of the part hierarchy on a part that stays put is carried through
+the video on that part's track, and the video is compared with the first frame
+where the leaf lands: a leaf that stays with its part looks the same, one that
+moves on its own does not. Pixels near a detected hand, and surface hidden in
+the first frame or behind another part, are left out; moving leaves near each
+other form a piece, grown a little into surface the first frame did not see.
 
 A piece becomes a part by a ``carve`` edit (``task.reconstruct.part_edits``),
-which names places rather than group ids, so it survives re-running
-``reconstruct``. :func:`split_by_motion` is the whole loop: track, carve,
-reconstruct, track again.
+which names places rather than group ids. :func:`split_by_motion` is the whole
+loop: track, carve, reconstruct (which reuses the scan's geometry, so the world
+frame the places are in stays), track again.
 """
 
 # cv2 stubs reject valid numpy arguments.
@@ -59,7 +59,7 @@ SAME_PART_IOU = 0.8  # a piece that already is a part needs no carve
 
 
 class NothingMovesError(R2R2RError):
-    """No part moves in the demo; ``pieces`` are the pieces of parts that do (maybe none)."""
+    """No part moves in the demo; ``pieces`` are what it moves of parts that stay (maybe none)."""
 
     def __init__(self, message: str, pieces: Sequence[MovingPiece]) -> None:
         super().__init__(message)

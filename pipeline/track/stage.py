@@ -334,7 +334,8 @@ def run_track(
     if pieces:
         messages.append(
             f"the demo moves {_pieces_text(pieces)} on its own; run 'r2r2r track --split-by-motion' "
-            "to make each a part (a 'carve' part edit), or split it in the app's parts panel"
+            "to make each a part (a 'carve' part edit), or tick 'Split parts by motion' in the app's "
+            "track panel"
         )
 
     # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
