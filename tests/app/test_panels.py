@@ -137,8 +137,8 @@ def test_parts_picking_and_edits(running_app: App) -> None:
     panel.table_button.value = True
     edits = _task_json(running_app)["reconstruct"]["part_edits"]
     assert edits == [
-        {"op": "merge", "groups": ["g0", "g2"], "name": "both", "role": None},
-        {"op": "assign", "groups": ["g1"], "name": "both", "role": "table"},
+        {"op": "merge", "groups": ["g0", "g2"], "points": [], "name": "both", "role": None},
+        {"op": "assign", "groups": ["g1"], "points": [], "name": "both", "role": "table"},
     ]
     panel.undo_button.value = True
     assert len(_task_json(running_app)["reconstruct"]["part_edits"]) == 1
