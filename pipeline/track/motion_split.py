@@ -126,10 +126,12 @@ def hand_masks(
         for g, xy in hands:
             if abs(g - f) > reach or not np.isfinite(xy).all():
                 continue
-            hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.int32)
-            cv2.fillConvexPoly(m, hull, 255)
+            hull = np.zeros(size, np.uint8)
+            cv2.fillConvexPoly(
+                hull, cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.int32), 255
+            )
             grow = int(np.linalg.norm(xy.max(0) - xy.min(0)) / 3) | 1
-            m = cv2.dilate(m, np.ones((grow, grow), np.uint8))
+            m = np.maximum(m, cv2.dilate(hull, np.ones((grow, grow), np.uint8)))  # grown once each
         out[f] = m.astype(np.float32)
     return out
 

@@ -17,7 +17,7 @@ from pipeline.geometry import as_matrix
 from pipeline.reconstruct import run_reconstruct
 from pipeline.synthetic import build_example
 from pipeline.task import Workspace
-from pipeline.track.motion_split import split_by_motion
+from pipeline.track.motion_split import hand_masks, split_by_motion
 
 pytestmark = pytest.mark.slow
 
@@ -87,3 +87,15 @@ def test_the_drawer_is_carved_off_its_cabinet_by_the_demo_motion_and_tracked(
 def test_a_rigid_object_moved_whole_has_no_moving_piece(staged_toy: Path) -> None:
     report = json.loads((staged_toy / "track" / "report.json").read_text())
     assert report["moving_pieces"] == []
+
+
+def test_a_hand_seen_in_several_nearby_frames_is_masked_as_once() -> None:
+    angles = np.linspace(0.0, 2 * np.pi, 21, endpoint=False)
+    xy = np.c_[100 + 30 * np.cos(angles), 100 + 30 * np.sin(angles)]  # 60 px across
+    once = hand_masks([(10, xy)], [10], (240, 320), reach=2)[10]
+    thrice = hand_masks([(8, xy), (10, xy), (12, xy)], [10], (240, 320), reach=2)[10]
+    assert np.array_equal(once, thrice)
+    ys, xs = np.nonzero(once)
+    # Grown by a third of the keypoints' box diagonal (half on each side): one growth only.
+    assert once[100, 100] == 255 and xs.max() - xs.min() <= 60 + 60 * np.sqrt(2) / 3 + 2
+    assert not hand_masks([(20, xy)], [10], (240, 320), reach=2)[10].any()
