@@ -95,7 +95,7 @@ def test_a_hand_seen_in_several_nearby_frames_is_masked_as_once() -> None:
     once = hand_masks([(10, xy)], [10], (240, 320), reach=2)[10]
     thrice = hand_masks([(8, xy), (10, xy), (12, xy)], [10], (240, 320), reach=2)[10]
     assert np.array_equal(once, thrice)
-    ys, xs = np.nonzero(once)
+    xs = np.nonzero(once)[1]
     # Grown by a third of the keypoints' box diagonal (half on each side): one growth only.
     assert once[100, 100] == 255 and xs.max() - xs.min() <= 60 + 60 * np.sqrt(2) / 3 + 2
     assert not hand_masks([(20, xy)], [10], (240, 320), reach=2)[10].any()
