@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 import open3d as o3d
 
-from ..task import Workspace
+from ..task import Workspace, hash_path
 from ..task.sections.reconstruct import ReconstructSettings
 from .table_frame import TableFrame
 
@@ -91,15 +91,8 @@ class Geometry:
 
 def geometry_key(ws: Workspace, settings: ReconstructSettings) -> str:
     """sha256 of what the geometry depends on: the scan's files and the two settings."""
-    task = ws.load()
     h = hashlib.sha256(VERSION.encode())
-    scan = ws.scan_path(task)
-    files = sorted(p for p in scan.rglob("*") if p.is_file()) if scan.is_dir() else [scan]
-    for f in files:
-        h.update(f.name.encode())
-        with f.open("rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
+    hash_path(h, ws.scan_path(), ws.root)
     h.update(json.dumps(settings.scale.model_dump() if settings.scale else None).encode())
     h.update(str(settings.max_image_px).encode())
     return h.hexdigest()

@@ -143,7 +143,7 @@ def _build(
         save_geometry(cached, key, geo)
     else:
         for name in ("sfm", "table", "dense"):
-            step(name)
+            step(name)  # progress and per-step seconds as in a full run (about 0 s each)
     warnings += list(geo.warnings)
     reg = geo.registered
     names = [n for n, r in zip(geo.names, reg, strict=True) if r]

@@ -49,7 +49,8 @@ STAGES: dict[str, StageSpec] = {
 }
 
 
-def _hash_path(h: Any, path: Path, root: Path) -> None:
+def hash_path(h: Any, path: Path, root: Path) -> None:
+    """Feed the files at ``path`` (a file or a folder), names relative to ``root``, into ``h``."""
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
     for f in files:
         h.update(str(f.relative_to(root)).encode())
@@ -66,7 +67,7 @@ def inputs_digest(ws: Workspace, stage: str, task: Task | None = None) -> str:
     for name in spec.inputs:
         path = ws.root / getattr(task.inputs, name)
         if path.exists():
-            _hash_path(h, path, ws.root)
+            hash_path(h, path, ws.root)
         else:
             h.update(f"missing:{name}".encode())
     for section in spec.sections:
