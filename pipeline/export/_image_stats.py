@@ -20,6 +20,7 @@ the encoder threads and ``compute_episode_stats`` look it up.
 
 from __future__ import annotations
 
+from functools import cache
 from typing import Any
 
 import cv2
@@ -45,6 +46,31 @@ def _weighted_histogram(counts: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.bincount(index[keep], weights=counts[keep], minlength=bins)
 
 
+def level_counts(images: list[np.ndarray]) -> np.ndarray:
+    """``(C, 256)`` int64 counts of each uint8 level per channel over ``images`` (``(H, W, C)``).
+
+    Exact: the float32 counts of ``cv2.calcHist`` are turned into integers every
+    ``_EXACT_COUNTS`` pixels, below where they would round.
+    """
+    channels = images[0].shape[-1]
+    total = np.zeros((channels, 256), np.int64)
+    hist = [np.zeros((256, 1), np.float32) for _ in range(channels)]
+    pending = 0
+    for image in images:
+        pixels = image.shape[0] * image.shape[1]
+        if pending + pixels >= _EXACT_COUNTS:
+            for i in range(channels):
+                total[i] += hist[i].ravel().astype(np.int64)
+                hist[i][:] = 0
+            pending = 0
+        for i in range(channels):
+            cv2.calcHist([image], [i], None, [256], [0, 256], hist=hist[i], accumulate=True)
+        pending += pixels
+    for i in range(channels):
+        total[i] += hist[i].ravel().astype(np.int64)
+    return total
+
+
 def _counted_class() -> type[Any]:
     from lerobot.datasets.compute_stats import RunningQuantileStats
 
@@ -58,12 +84,12 @@ def _counted_class() -> type[Any]:
                 super().update(batch)
                 return
             pixels = np.ascontiguousarray(batch).reshape(n, 1, channels)  # an n x 1 image
-            counts = np.stack(
-                [
-                    cv2.calcHist([pixels], [i], None, [256], [0, 256]).ravel()
-                    for i in range(channels)
-                ]
-            ).astype(np.int64)
+            self.update_counts(level_counts([pixels]))
+
+        def update_counts(self, counts: np.ndarray) -> None:
+            """Update from ``(C, 256)`` int64 pixel counts per channel and uint8 level."""
+            channels = counts.shape[0]
+            n = int(counts[0].sum())
             present = counts > 0
             lo = np.argmax(present, axis=1).astype(np.float32)
             hi = (255 - np.argmax(present[:, ::-1], axis=1)).astype(np.float32)
@@ -116,12 +142,18 @@ def _counted_class() -> type[Any]:
     return CountedImageStats
 
 
+@cache
+def counted_stats_class() -> type[Any]:
+    """:class:`CountedImageStats`, built once (it subclasses LeRobot's class)."""
+    cls = _counted_class()
+    cls._r2r2r_counted = True
+    return cls
+
+
 def install() -> None:
     """Use :class:`CountedImageStats` for LeRobot's statistics (idempotent)."""
     from lerobot.datasets import compute_stats
 
     if getattr(compute_stats.RunningQuantileStats, "_r2r2r_counted", False):
         return
-    cls = _counted_class()
-    cls._r2r2r_counted = True
-    compute_stats.RunningQuantileStats = cls
+    compute_stats.RunningQuantileStats = counted_stats_class()

@@ -10,6 +10,7 @@ import dataclasses
 import logging
 import os
 import warnings
+from functools import cache
 from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -27,18 +28,45 @@ if TYPE_CHECKING:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 
+@cache
 def lerobot_dataset_class() -> type[LeRobotDataset]:
-    """``LeRobotDataset``, imported on first use (lerobot pulls in torch)."""
+    """``LeRobotDataset`` with r2r2r's episode video encoder, imported on first use.
+
+    The subclass changes only which streaming encoder ``create`` and ``resume`` build
+    (:mod:`._episode_video`); lerobot pulls in torch, so this is imported when needed.
+    """
     import av
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from . import _image_stats
+    from ._episode_video import episode_encoder_class
 
     _image_stats.install()  # about 10x cheaper image statistics, the same values
     _install_embed_guard()
     av.logging.set_libav_level(av.logging.ERROR)  # lerobot restores the printing callback
     logging.getLogger("libav").setLevel(logging.ERROR)
-    return LeRobotDataset
+    encoder_cls = episode_encoder_class()
+
+    class R2R2RDataset(LeRobotDataset):  # type: ignore[misc]
+        """LeRobot's dataset, its camera videos encoded an episode at a time."""
+
+        @staticmethod
+        def _build_streaming_encoder(
+            fps: int,
+            rgb_encoder: RGBEncoderConfig | None,
+            depth_encoder: Any,
+            encoder_queue_maxsize: int,
+            encoder_threads: int | None,
+        ) -> Any:
+            return encoder_cls(
+                fps=fps,
+                rgb_encoder=rgb_encoder,
+                depth_encoder=depth_encoder,
+                queue_maxsize=encoder_queue_maxsize,
+                encoder_threads=encoder_threads,
+            )
+
+    return R2R2RDataset
 
 
 def embed_if_needed(embed: Callable[[Dataset], Dataset]) -> Callable[[Dataset], Dataset]:

@@ -56,8 +56,15 @@ from .physics import PhysicsResult
 if TYPE_CHECKING:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-COMMIT_SHARE = 0.1
+COMMIT_SHARE = 0.05
 """By default, the most of the writing time that commits may take."""
+VIDEO_FILE_MB = 4
+"""Where a camera's video file ends and the next begins (LeRobot's default is 200 MB).
+
+LeRobot appends each episode by rewriting the file it joins (a remux of every packet):
+measured here at 224x224, 20 ms a camera at 3 MB, 50 ms at 9 MB, 110 ms at 22 MB, so with
+large files appending would soon cost more than encoding. 4 MB is about 7 episodes of 180
+frames a camera at 224x224."""
 PARTIAL = "dataset.partial"
 OLD = "dataset.old"
 POSE_NAMES = ("qw", "qx", "qy", "qz", "x", "y", "z")
@@ -71,13 +78,20 @@ class WriterStats:
     Attributes:
         episodes: Episodes written in this session.
         frames: Frames written in this session.
-        seconds: Wall time spent inside :meth:`DatasetWriter.write_episode` (frame
-            hand-off, video encoding, parquet, metadata, checkpoints).
+        seconds: Wall time spent inside :meth:`DatasetWriter.write_episode` and
+            :meth:`DatasetWriter.close` (frame hand-off, video encoding, parquet,
+            metadata, checkpoints).
+        cpu_seconds: CPU time of the calling thread in the same calls; the encoding runs
+            in that thread, so this is all of the writer's work.
+        import_seconds: Of ``cpu_seconds``, importing lerobot (and torch): once per
+            process, 0 when it was already imported.
     """
 
     episodes: int
     frames: int
     seconds: float
+    cpu_seconds: float = 0.0
+    import_seconds: float = 0.0
 
 
 def lerobot_features(spec: DatasetSpec) -> dict[str, dict[str, Any]]:
@@ -237,6 +251,8 @@ class DatasetWriter:
         self._episodes = 0
         self._frames = 0
         self._seconds = 0.0
+        self._cpu_seconds = 0.0
+        self._import_seconds = 0.0
         self._cache = ws.cache_dir / "hf-datasets"
         shutil.rmtree(self._cache, ignore_errors=True)
 
@@ -324,18 +340,22 @@ class DatasetWriter:
 
     @property
     def stats(self) -> WriterStats:
-        return WriterStats(self._episodes, self._frames, self._seconds)
+        return WriterStats(
+            self._episodes, self._frames, self._seconds, self._cpu_seconds, self._import_seconds
+        )
 
     # ------------------------------------------------------------------ writing
 
     def _session(self, ep: RenderedEpisode) -> LeRobotDataset:
         if self._ds is not None:
             return self._ds
+        cpu = time.thread_time()
         cls = lerobot_dataset_class()
+        self._import_seconds += time.thread_time() - cpu
         kwargs: dict[str, Any] = {
+            # Encoded an episode at a time by r2r2r's encoder (``_episode_video``).
             "streaming_encoding": True,
-            "encoder_queue_maxsize": 1 << 20,
-            # One thread per camera's encoder: the render workers already fill the cores.
+            # One codec thread: the render workers already fill the cores.
             "encoder_threads": 1,
             "rgb_encoder": rgb_encoder(self.spec.video_codec),
         }
@@ -351,6 +371,7 @@ class DatasetWriter:
                 use_videos=self.spec.use_videos,
                 **kwargs,
             )
+            self._ds.meta.update_chunk_settings(video_files_size_in_mb=VIDEO_FILE_MB)
             sc.write_dataset_record(self.root, _record_for(self.spec))
             self._created = True
         else:
@@ -375,7 +396,7 @@ class DatasetWriter:
             raise ValueError(f"episode {ep.index} is already in the dataset")
         if not ep.task:
             raise ValueError(f"episode {ep.index} has no task instruction")
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         if not self.spec.part_ids:
             self.spec = replace(self.spec, part_ids=tuple(ep.part_ids))
         ep.check(self.spec)
@@ -398,6 +419,7 @@ class DatasetWriter:
         if self._commit_due():
             self.checkpoint()
         self._seconds += time.perf_counter() - start
+        self._cpu_seconds += time.thread_time() - cpu
 
     def _commit_due(self) -> bool:
         pending = len(self._records) - self._committed
@@ -513,11 +535,12 @@ class DatasetWriter:
         """
         if self._closed:
             return None
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         self.checkpoint(closed=True)
         self._closed = True
         if not publish:
             self._seconds += time.perf_counter() - start
+            self._cpu_seconds += time.thread_time() - cpu
             return self.root if self._created else None
         if not self._records:
             shutil.rmtree(self.root, ignore_errors=True)
@@ -529,6 +552,7 @@ class DatasetWriter:
         os.replace(self.root, final)
         shutil.rmtree(old, ignore_errors=True)
         self._seconds += time.perf_counter() - start
+        self._cpu_seconds += time.thread_time() - cpu
         return final
 
 

@@ -44,8 +44,12 @@ def _install(point: str, frames: int) -> None:
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    if point == "add_frame":  # mid-episode 2, while its frames are handed over and encoded
+    from pipeline.export import _episode_video
+
+    if point == "add_frame":  # mid-episode 2, while its frames are handed over
         _kill_on_call(LeRobotDataset, "add_frame", 2 * frames + 10)
+    elif point == "encode_frames":  # inside save_episode, encoding episode 2's one camera
+        _kill_on_call(_episode_video, "encode_frames", 3, after=True)
     elif point == "encode":  # inside save_episode, moving episode 2's video into place
         _kill_on_call(dataset_writer.DatasetWriter, "_save_episode_video", 3)
     elif point == "metadata":  # inside save_episode: data and video written, episode row not yet

@@ -220,6 +220,7 @@ def test_eef_action_dataset(
 
 KILL_POINTS = {
     "add_frame": {0, 1},
+    "encode_frames": {0, 1},
     "encode": {0, 1},
     "metadata": {0, 1},
     "after_write": {0, 1},
