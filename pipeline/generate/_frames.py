@@ -4,14 +4,18 @@ A 150-frame episode of two 224x224 cameras is about 45 MB of uint8 frames. Retur
 through ``ProcessPoolExecutor``'s pipe, the writer process spent about 195 ms of CPU
 receiving each such episode (64 KB reads, then unpickling into new arrays), a fifth of
 its time. Here the worker copies the frames into one ``SharedMemory`` segment per
-episode and returns only its name; the writer copies them out (a memcpy, about 10 ms)
-and unlinks the segment at once, so no array ever points into unmapped memory.
+episode and returns only its name; the writer reads them in place, as read-only views
+(copying them out, about 45 MB into new pages, cost it another 7% of its time), and
+removes the segment once the episode is written.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
+import weakref
+from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 
@@ -54,20 +58,33 @@ def share(ep: RenderedEpisode) -> tuple[RenderedEpisode, SharedFrames | None]:
     return dataclasses.replace(ep, images={}), SharedFrames(name, tuple(layout))
 
 
-def take(ep: RenderedEpisode, frames: SharedFrames | None) -> RenderedEpisode:
-    """``ep`` with its frames copied back out of their segment, which is then removed."""
+@contextlib.contextmanager
+def taken(ep: RenderedEpisode, frames: SharedFrames | None) -> Iterator[RenderedEpisode]:
+    """``ep`` with its frames as read-only views into their segment, whose name goes on exit.
+
+    The segment stays mapped while any of the views lives, and is unmapped with the last.
+    """
     if frames is None:
-        return ep
+        yield ep
+        return
     shm = shared_memory.SharedMemory(name=frames.name)
     try:
-        images = {
-            cam: np.ndarray(shape, np.uint8, buffer=shm.buf, offset=start).copy()
-            for cam, shape, start in frames.cameras
-        }
+        yield dataclasses.replace(ep, images=_views(shm, frames))
     finally:
-        shm.close()
         shm.unlink()
-    return dataclasses.replace(ep, images=images)
+
+
+def _views(shm: shared_memory.SharedMemory, frames: SharedFrames) -> dict[str, np.ndarray]:
+    # NumPy keeps a reference to the buffer's owner, not an export of it, so closing the
+    # segment under a live view would leave it pointing at unmapped memory. Every view is
+    # a slice of ``whole``, and the segment is closed only once ``whole`` is collected.
+    whole = np.ndarray((shm.size,), np.uint8, buffer=shm.buf)
+    whole.flags.writeable = False
+    weakref.finalize(whole, shm.close)
+    return {
+        cam: whole[start : start + math.prod(shape)].reshape(shape)
+        for cam, shape, start in frames.cameras
+    }
 
 
 def discard(frames: SharedFrames | None) -> None:

@@ -36,7 +36,7 @@ from ..export import DatasetSpec, RenderedEpisode
 from ..export.physics import PhysicsResult, check_rendered_episode
 from ..progress import ProgressFn, report
 from ..render import EpisodeRenderer, RenderCancelled, RendererConfig, load_plan
-from ._frames import SharedFrames, discard, share, take
+from ._frames import SharedFrames, discard, share, taken
 from ._pool import close_pool
 
 STAGE = "generate"
@@ -296,12 +296,12 @@ class _Collector:
         while self.pos < len(self.order) and self.order[self.pos] in self.ready:
             ep, check, frames = self.ready.pop(self.order[self.pos])
             t0 = time.perf_counter()
-            ep = take(ep, frames)
-            if check is None:
-                self.sink.write_episode(ep)
-            else:
-                self.sink.write_episode(ep, physics=check)  # type: ignore[call-arg]
-                self.physics_passed += int(check.ok)
+            with taken(ep, frames) as full:
+                if check is None:
+                    self.sink.write_episode(full)
+                else:
+                    self.sink.write_episode(full, physics=check)  # type: ignore[call-arg]
+                    self.physics_passed += int(check.ok)
             self.write_seconds += time.perf_counter() - t0
             self.frames += ep.length
             self.written.append(ep.index)
