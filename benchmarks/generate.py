@@ -10,11 +10,13 @@ Prints ONE line with each figure next to its target (the issue's):
   one-process rate), and the ratio of the end-to-end figure to it;
 - scaling from 1 to 2 local workers, steady-state render throughput (goal >= 1.8x);
 - peak resident memory of a worker process (goal <= 1.5 GB);
-- the writer's share of the generate run (goal <= 15%), two ways: time the main process
-  spent inside ``DatasetWriter.write_episode``/``close`` over the run's wall time (inflated
-  on a machine whose cores the render workers fill: the writer then waits for a core), and
-  the CPU seconds of the main process (the writer, its encoder threads, the collector) over
-  all CPU seconds of the run (writer + render workers);
+- the writer's share of the episode time (goal <= 15%): the writer's CPU seconds per
+  episode (``WriterStats.cpu_seconds``, encoding included, less the one-time lerobot import)
+  over those plus the render workers' CPU seconds per episode (less their scene set-up).
+  Beside it, the same share over the whole run (every CPU second of this process, the
+  lerobot import and the collector included, over all of the run's), and the time inside
+  the writer over the run's wall time (inflated on a machine whose cores the render
+  workers fill: the writer then waits for a core);
 - the load average, to flag a machine shared with other work (contended numbers are low).
 
 The plan stage's inputs (``assets/``, ``track/``) are written from the example's ground
@@ -189,7 +191,11 @@ def main() -> int:
         frames = gen.engine.frames / max(1, written)
         e2e = 60.0 * written / (t_plan + t_gen)
         e2e_150 = e2e * frames / TARGET_FRAMES
-        writer_share = gen.writer_seconds / t_gen
+        assert gen.writer is not None
+        wall_share = gen.writer.seconds / t_gen
+        writer_ep = (gen.writer.cpu_seconds - gen.writer.import_seconds) / max(1, written)
+        render_ep = (worker_cpu - gen.engine.setup_seconds) / max(1, written)
+        episode_share = writer_ep / (writer_ep + render_ep)
         peak_gb = gen.engine.peak_rss_bytes / 1e9
 
         fps, cams, gl = _render_floor(ws)
@@ -211,9 +217,10 @@ def main() -> int:
         f"{written} episodes, plan {t_plan:.1f} s [{len(plan.valid)} valid], generate {t_gen:.1f} s) | "
         f"render-only floor {fps:.0f} cam-frames/s = {floor:.1f} demos/min on 2 cores, ratio {e2e_150 / floor:.2f} | "
         f"scaling 1->2 workers {scale:.2f}x (goal >= 1.8; {r1:.1f} -> {r2:.1f} demos/min render-only) | "
-        f"peak RSS/worker {peak_gb:.2f} GB (goal <= 1.5) | writer {100 * writer_share:.0f}% of the run's wall time, "
-        f"{100 * main_cpu / (main_cpu + worker_cpu):.0f}% of its CPU ({main_cpu:.1f} s writer process, {worker_cpu:.1f} s "
-        f"render workers; goal <= 15%) | "
+        f"peak RSS/worker {peak_gb:.2f} GB (goal <= 1.5) | writer {100 * episode_share:.1f}% of an episode's CPU "
+        f"(goal <= 15%; {writer_ep:.3f} s writing, {render_ep:.3f} s rendering), whole run {100 * main_cpu / (main_cpu + worker_cpu):.0f}% "
+        f"of its CPU ({main_cpu:.1f} s writer process, lerobot import {gen.writer.import_seconds:.1f} s of it; {worker_cpu:.1f} s render workers), "
+        f"{100 * wall_share:.0f}% of its wall time | "
         f"{task_name}, Panda, 224x224, {cams} cams, default preset, {gl.split(' (')[0]} | "
         f"load avg before the run {load:.1f} on {cores} cores: {contended}{note}"
     )

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import R2R2RError
-from ..export import DatasetSpec, DatasetWriter, RobotKinematics, portable_mjcf
+from ..export import DatasetSpec, DatasetWriter, RobotKinematics, WriterStats, portable_mjcf
 from ..export.physics import load_part_meshes
 from ..progress import ProgressFn, report
 from ..render import (
@@ -64,7 +64,7 @@ class GenerateResult:
         cancelled: True when stopped early (run again to continue).
         up_to_date: True when the dataset was already fresh and nothing was done.
         engine: The engine's own figures (None when nothing ran).
-        writer_seconds: Time spent inside the dataset writer (episodes, checkpoints, close).
+        writer: Where the dataset writer's time went (wall and CPU; None when nothing ran).
     """
 
     dataset: Path
@@ -77,7 +77,7 @@ class GenerateResult:
     cancelled: bool = False
     up_to_date: bool = False
     engine: EngineResult | None = None
-    writer_seconds: float = 0.0
+    writer: WriterStats | None = None
 
 
 def _valid_plans(ws: Workspace, wanted: int) -> tuple[list[tuple[int, Path]], int]:
@@ -217,7 +217,7 @@ def run_generate(
         return GenerateResult(
             writer.root, done, len(result.written), len(result.skipped), missing,
             time.perf_counter() - start, result.demos_per_minute, cancelled=True, engine=result,
-            writer_seconds=writer.stats.seconds,
+            writer=writer.stats,
         )  # fmt: skip
     episodes = len(writer.done_episodes())
     writer.close()
@@ -231,5 +231,5 @@ def run_generate(
     return GenerateResult(
         ws.dataset_dir, episodes, len(result.written), len(result.skipped), missing,
         time.perf_counter() - start, result.demos_per_minute, engine=result,
-        writer_seconds=writer.stats.seconds,
+        writer=writer.stats,
     )  # fmt: skip
