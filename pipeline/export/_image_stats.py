@@ -15,7 +15,9 @@ differ from them by float32 rounding). Inputs that are not uint8 go to LeRobot's
 unchanged. About 0.3 ms a 224x224 frame instead of 4.
 
 :func:`install` puts the class in place of LeRobot's inside ``compute_stats``, where
-the encoder threads and ``compute_episode_stats`` look it up.
+LeRobot's encoder threads and ``compute_episode_stats`` look it up; r2r2r's episode
+encoder (``_episode_video``) counts a whole episode with :func:`level_counts` and feeds
+the counts to :meth:`CountedImageStats.update_counts` once.
 """
 
 from __future__ import annotations
