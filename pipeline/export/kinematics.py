@@ -210,6 +210,16 @@ class ForwardKinematics:
                 out[t, e] = from_matrix(self._M_world_base @ M)
         return compose(out, self._T_frame_eef[None])
 
+    def body_positions(self, qpos: npt.ArrayLike) -> np.ndarray:
+        """``(T, B, 3)`` the origins of every robot body (world body excluded), table frame, m."""
+        q = np.atleast_2d(np.asarray(qpos, dtype=np.float64))
+        R, t = self._M_world_base[:3, :3], self._M_world_base[:3, 3]
+        out = np.empty((q.shape[0], self.model.nbody - 1, 3))
+        for i in range(q.shape[0]):
+            self._set(q[i])
+            out[i] = self.data.xpos[1:] @ R.T + t
+        return out
+
     def table_clearance(self, qpos: npt.ArrayLike) -> np.ndarray:
         """``(T,)`` lowest signed height (m) of any robot collision geom above the table plane.
 

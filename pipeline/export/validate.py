@@ -11,7 +11,8 @@ what is checked). Per episode:
   joints, holds the grasped part rigidly during transport (and matches the stored
   ``observation.eef_pose``);
 - no robot geom below the table plane;
-- images neither blank nor frozen while the robot moves.
+- images neither blank nor frozen while the robot moves (in the camera's view, when the
+  episode records the camera's pose).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import R2R2RError
-from ..geometry import compose, invert, rotation_angle_deg
+from ..geometry import compose, invert, rotation_angle_deg, transform_points
 from . import _sidecar as sc
 from ._lerobot import open_dataset
 from .kinematics import ForwardKinematics, RobotKinematics
@@ -50,7 +51,10 @@ class Tolerances:
             motion, small images), while a stuck renderer repeats it for good.
         frozen_lag_s: That lag (s).
         frozen_fraction: Images are frozen when more than this fraction of the frames in
-            which the robot moves are unchanged.
+            which the robot moves are unchanged (in view of the camera, when the episode
+            records the camera's pose).
+        moved_m: How far a robot body must move over ``frozen_lag_s`` to count as moving
+            in view.
     """
 
     joint_limit: float = 1e-3
@@ -63,6 +67,7 @@ class Tolerances:
     frozen_diff: float = 0.2
     frozen_lag_s: float = 0.2
     frozen_fraction: float = 0.5
+    moved_m: float = 0.002
 
 
 @dataclass(frozen=True)
@@ -342,7 +347,8 @@ def _check_episode(
 
     # Images.
     if images and len(rows):
-        _check_images(ds, em, length, state, fps, tol, problems, metrics)
+        views = {} if fk is None or er is None else _robot_in_view(fk, state, er, record, fps, tol)
+        _check_images(ds, em, length, state, fps, tol, problems, metrics, views)
     return EpisodeCheck(e, -1 if er is None else er.index, length, tuple(problems), metrics)
 
 
@@ -382,6 +388,43 @@ def _check_follow(
     metrics["follow_m"], metrics["follow_deg"] = worst_m, worst_deg
 
 
+def _robot_in_view(
+    fk: ForwardKinematics,
+    state: np.ndarray,
+    er: sc.EpisodeRecord,
+    record: sc.DatasetRecord | None,
+    fps: float,
+    tol: Tolerances,
+) -> dict[str, np.ndarray]:
+    """Per exterior camera whose pose was recorded: ``(T,)`` frames where the robot visibly moves.
+
+    A frame counts when a robot body origin that moved more than ``moved_m`` over the last
+    ``frozen_lag_s`` projects inside the image, in front of the camera. A camera that does
+    not see the arm (a cabinet between them) rightly shows no change while it moves.
+    """
+    cams = er.randomisation.get("cameras", {}) if isinstance(er.randomisation, dict) else {}
+    if record is None or not cams:
+        return {}
+    lag = max(1, round(tol.frozen_lag_s * fps))
+    xyz = fk.body_positions(state)  # (T, B, 3)
+    moved = np.zeros(xyz.shape[:2], bool)
+    moved[lag:] = np.linalg.norm(xyz[lag:] - xyz[:-lag], axis=-1) > tol.moved_m
+    w, h = record.width, record.height
+    out = {}
+    for name, cam in cams.items():
+        if "T_world_cam" not in cam or "fovy_deg" not in cam:
+            continue
+        T = np.asarray(cam["T_world_cam"], dtype=np.float64)
+        p = transform_points(invert(T), xyz)  # camera frame, OpenCV axes
+        f = 0.5 * h / np.tan(np.radians(cam["fovy_deg"]) / 2)
+        with np.errstate(all="ignore"):
+            u = f * p[..., 0] / p[..., 2] + 0.5 * w
+            v = f * p[..., 1] / p[..., 2] + 0.5 * h
+        inside = (p[..., 2] > 0.02) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        out[name] = (inside & moved).any(axis=1)
+    return out
+
+
 def _check_images(
     ds: Any,
     em: dict[str, Any],
@@ -391,7 +434,9 @@ def _check_images(
     tol: Tolerances,
     problems: list[str],
     metrics: dict[str, float],
+    views: dict[str, np.ndarray],
 ) -> None:
+    """Blank and frozen frames; ``views`` (:func:`_robot_in_view`) narrows "the robot moves"."""
     from lerobot.datasets.video_utils import decode_video_frames, get_safe_default_video_backend
 
     meta = ds.meta
@@ -436,7 +481,7 @@ def _check_images(
             diff = np.abs(imgs[lag:n] - imgs[: n - lag]).mean(axis=(1, 2, 3))
             still = np.zeros(n, bool)
             still[lag:] = diff < tol.frozen_diff
-            mv = moving[:n]
+            mv = (moving & views[cam] if cam in views else moving)[:n]
             if mv.sum() >= 2 and (still & mv).sum() > tol.frozen_fraction * mv.sum():
                 problems.append(
                     f"camera {cam}: images frozen while the robot moves (frames {_runs(still & mv)})"

@@ -8,8 +8,9 @@ decides what a frame costs (see :class:`Preset`).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -26,7 +27,7 @@ from .randomise import (
     placement_record,
     sample_randomisation,
 )
-from .scene import SceneConfig, build_scene
+from .scene import CameraSpec, SceneConfig, build_scene
 from .trajectory import Trajectory
 
 __all__ = [
@@ -199,6 +200,7 @@ class EpisodeRenderer:
             eef[moved] = drawn_eef[moved]
 
         record = rnd.to_json()
+        record["cameras"] = _camera_record(sc.config.cameras, rnd, record["cameras"])
         record["placement"] = placement_record(traj.placement_json)
         record["plan_seed"] = traj.plan_seed
         record["preset"] = self.config.scene.preset.name
@@ -270,3 +272,24 @@ def grasped_parts(
                 best, best_err = pid, err
         out.append(best)
     return tuple(out)
+
+
+def _camera_record(
+    cameras: Sequence[CameraSpec], rnd: EpisodeRandomisation, jitters: dict[str, Any]
+) -> dict[str, Any]:
+    """Each exterior camera's jitter plus the pose it rendered from.
+
+    ``T_world_cam`` (wxyz_xyz, OpenCV axes: x right, y down, z forward) and ``fovy_deg``
+    let a reader of the dataset project the scene into the images (``r2r2r validate``
+    judges frozen images only while the robot moves in view).
+    """
+    jitter = {c.name: c for c in rnd.cameras}
+    out = {name: dict(v) for name, v in jitters.items()}
+    for cam in cameras:
+        if cam.wrist:
+            continue
+        T = jitter[cam.name].apply(cam.T_cam) if cam.name in jitter else np.asarray(cam.T_cam)
+        out.setdefault(cam.name, {}).update(
+            T_world_cam=[float(v) for v in T], fovy_deg=float(cam.fovy_deg)
+        )
+    return out

@@ -93,6 +93,29 @@ def test_blank_and_frozen_images_are_caught(
     assert any("blank frames 10-12" in p for p in report.episodes[2].problems)
 
 
+def test_frozen_counts_only_while_the_robot_moves_in_the_cameras_view(
+    tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
+) -> None:
+    from pipeline.render.scene import look_at
+
+    ep = episodes[0]
+    frozen = {"front": np.repeat(ep.images["front"][:1], ep.length, axis=0)}
+
+    def seen_from(eye: tuple[float, float, float], target: tuple[float, float, float]) -> dict:
+        pose = [float(v) for v in look_at(eye, target)]
+        return {**ep.randomisation, "cameras": {"front": {"T_world_cam": pose, "fovy_deg": 55.0}}}
+
+    facing = seen_from((1.6, 0.0, 0.6), (0.3, 0.0, 0.3))  # the arm in front of it
+    away = seen_from((1.6, 0.0, 0.6), (3.0, 0.0, 0.6))  # the arm behind it
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, spec, resume=False) as writer:
+        writer.write_episode(replace(ep, images=frozen, randomisation=facing))
+        writer.write_episode(replace(ep, index=1, images=frozen, randomisation=away))
+    report = validate_dataset(ws.dataset_dir)
+    assert report.bad_episodes == [0], report.table()
+    assert any("images frozen" in p for p in report.episodes[0].problems)
+
+
 def test_not_a_dataset_is_a_one_line_error(tmp_path: Path) -> None:
     with pytest.raises(R2R2RError, match="not a LeRobot dataset"):
         validate_dataset(tmp_path)

@@ -17,6 +17,7 @@ from pipeline.render import (
     Trajectory,
     episode_seed,
     load_plan,
+    opencv_to_mujoco,
     plan_files,
     robot_visual,
     scene_config,
@@ -72,6 +73,14 @@ def test_episode_has_every_camera_and_fits_the_dataset_contract(
     record = json.loads(json.dumps(ep.randomisation))
     assert record["seed"] == ep.seed and record["placement"]["cube"]["episode"] == traj.index
     assert record["plan_seed"] == traj.plan_seed and record["preset"] == "default"
+    # The pose each exterior camera rendered from, as the model holds it (the wrist moves).
+    assert set(record["cameras"]) == {"demo", "side"}
+    for cam in ("demo", "side"):
+        pos, quat = opencv_to_mujoco(record["cameras"][cam]["T_world_cam"])
+        cid = renderer.scene.camera_ids[cam]
+        np.testing.assert_allclose(renderer.scene.model.cam_pos[cid], pos, atol=1e-9)
+        np.testing.assert_allclose(renderer.scene.model.cam_quat[cid], quat, atol=1e-9)
+        assert record["cameras"][cam]["fovy_deg"] > 0
 
 
 def test_same_seed_same_pixels_whatever_was_rendered_before(
