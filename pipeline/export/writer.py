@@ -56,7 +56,7 @@ from .physics import PhysicsResult
 if TYPE_CHECKING:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-COMMIT_SHARE = 0.05
+COMMIT_SHARE = 0.02
 """By default, the most of the writing time that commits may take."""
 VIDEO_FILE_MB = 4
 """Where a camera's video file ends and the next begins (LeRobot's default is 200 MB).
