@@ -12,7 +12,8 @@ Prints ONE line with each figure next to its target (the issue's):
 - peak resident memory of a worker process (goal <= 1.5 GB);
 - the writer's share of the episode time (goal <= 15%): the writer's CPU seconds per
   episode (``WriterStats.cpu_seconds``, encoding included, less the one-time lerobot import)
-  over those plus the render workers' CPU seconds per episode (less their scene set-up).
+  over those plus the render workers' CPU seconds per episode (``render_cpu_seconds``:
+  the shards' rendering, without the workers' start, imports and scene set-up).
   Beside it, the same share over the whole run (every CPU second of this process, the
   lerobot import and the collector included, over all of the run's), and the time inside
   the writer over the run's wall time (inflated on a machine whose cores the render
@@ -194,7 +195,7 @@ def main() -> int:
         assert gen.writer is not None
         wall_share = gen.writer.seconds / t_gen
         writer_ep = (gen.writer.cpu_seconds - gen.writer.import_seconds) / max(1, written)
-        render_ep = (worker_cpu - gen.engine.setup_seconds) / max(1, written)
+        render_ep = gen.engine.render_cpu_seconds / max(1, written)
         episode_share = writer_ep / (writer_ep + render_ep)
         peak_gb = gen.engine.peak_rss_bytes / 1e9
 

@@ -89,6 +89,8 @@ class ShardResult:
         physics: The physics check of each episode (None when not asked for).
         render_seconds: Wall time the worker spent on the shard (loading plans, rendering).
         setup_seconds: Time spent building the scene and renderer (0 when reused).
+        render_cpu_seconds: The worker's CPU time over the same span as ``render_seconds``
+            (set-up, process start and imports excluded).
         peak_rss_bytes: The worker process's peak resident memory so far.
         pid: The worker's process id.
         frames: From a local worker, where each episode's frames wait in shared memory
@@ -102,6 +104,7 @@ class ShardResult:
     peak_rss_bytes: int
     pid: int
     frames: tuple[SharedFrames | None, ...] = ()
+    render_cpu_seconds: float = 0.0
 
     def shared(self) -> tuple[SharedFrames | None, ...]:
         """``frames``, or None per episode when the frames travel in ``episodes``."""
@@ -123,6 +126,7 @@ class EngineResult:
         cancelled: True when the cancel event stopped the run early.
         seconds: Wall time of the run.
         render_seconds: Worker time summed over shards (excluding scene set-up).
+        render_cpu_seconds: Worker CPU time summed over shards (the same span).
         setup_seconds: Worker scene set-up time summed over workers.
         write_seconds: Time this process spent inside ``sink.write_episode``.
         frames: Frames written.
@@ -144,6 +148,7 @@ class EngineResult:
     workers: int
     physics_passed: int | None = None
     restarts: int = 0
+    render_cpu_seconds: float = 0.0
 
     @property
     def demos_per_minute(self) -> float:
@@ -217,7 +222,7 @@ def render_shard(
     if cancel is None and _CANCEL is not None:
         cancel = _CANCEL
     renderer, setup = _renderer_for(config)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     episodes = tuple(
         renderer.render(load_plan(Path(job.plan)), seed=job.seed, cancel=cancel) for job in jobs
     )
@@ -231,8 +236,9 @@ def render_shard(
         frames = tuple(f for _, f in moved)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return ShardResult(
-        episodes, checks, time.perf_counter() - start, setup, int(peak), os.getpid(), frames
-    )
+        episodes, checks, time.perf_counter() - start, setup, int(peak), os.getpid(), frames,
+        time.process_time() - cpu,
+    )  # fmt: skip
 
 
 def _ray_render_shard(
@@ -327,12 +333,14 @@ class _Collector:
 @dataclass
 class _Stats:
     render: float = 0.0
+    render_cpu: float = 0.0
     setup: float = 0.0
     peak: int = 0
     restarts: int = 0
 
     def add(self, r: ShardResult, pids: set[int]) -> None:
         self.render += r.render_seconds
+        self.render_cpu += r.render_cpu_seconds
         self.setup += r.setup_seconds
         self.peak = max(self.peak, r.peak_rss_bytes)
         pids.add(r.pid)
@@ -392,6 +400,7 @@ def run_episodes(
         workers=len(pids),
         physics_passed=collector.physics_passed if physics is not None else None,
         restarts=stats.restarts,
+        render_cpu_seconds=stats.render_cpu,
     )
 
 
