@@ -37,15 +37,18 @@ def close_pool(pool: cf.ProcessPoolExecutor, grace_s: float) -> list[int]:
     pool.shutdown(wait=False, cancel_futures=True)
     deadline = time.monotonic() + grace_s
     waiting: dict[Any, BaseProcess] = {p.sentinel: p for p in processes}
-    while waiting and (left := deadline - time.monotonic()) > 0:
+    died = False
+    while waiting and not died and (left := deadline - time.monotonic()) > 0:
         for sentinel in wait(list(waiting), timeout=left):
-            waiting.pop(sentinel)
+            # A worker killed while it waited for work can die holding the call queue's
+            # lock, and the others then wait on it for ever: none has work left to finish.
+            died = died or _exit_code(waiting.pop(sentinel)) not in (None, 0)
     killed = []
     for p in waiting.values():
         if p.exitcode is None:
             p.kill()
             killed.append(p.pid)
-    if killed and grace_s > 0:
+    if killed and grace_s > 0 and not died:
         _LOG.warning(
             "render worker(s) %s had not exited %.0f s after the run; killed", killed, grace_s
         )
@@ -60,3 +63,15 @@ def close_pool(pool: cf.ProcessPoolExecutor, grace_s: float) -> list[int]:
                 "result); if this program does not exit, stop it: finished episodes are kept"
             )
     return killed
+
+
+def _exit_code(process: BaseProcess, timeout_s: float = 1.0) -> int | None:
+    """The exit code of a process whose sentinel has fired.
+
+    The sentinel fires before the exit status can be read, and the pool's manager thread
+    may be the one that reaps it, so poll until either of us has.
+    """
+    end = time.monotonic() + timeout_s
+    while (code := process.exitcode) is None and time.monotonic() < end:
+        time.sleep(0.005)
+    return code

@@ -461,11 +461,15 @@ def _run_local(
             if cancel is not None and cancel.is_set():
                 cancelled = True
                 break
-            while todo and len(pending) < 2 * workers:
-                k = todo.popleft()
-                pending[pool.submit(render_shard, config, shards[k], None, physics)] = k
-            ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
             broken = False
+            while todo and len(pending) < 2 * workers:
+                try:
+                    fut = pool.submit(render_shard, config, shards[todo[0]], None, physics)
+                except cf.process.BrokenProcessPool:  # a worker died while it had no shard
+                    broken = True
+                    break
+                pending[fut] = todo.popleft()
+            ready, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
             for fut in ready:
                 if isinstance(fut.exception(), cf.process.BrokenProcessPool):
                     broken = True

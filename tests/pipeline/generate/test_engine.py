@@ -156,7 +156,9 @@ def test_a_worker_killed_mid_run_is_replaced_and_its_episodes_rendered_again(
 
     sink = MemorySink()
     earlier = {p.pid for p in _workers()}
-    result = run_episodes(config, jobs, sink, workers=2, shard_size=1, progress=on_event)
+    # One worker: at the first written episode two shards are still to be submitted, so the
+    # kill always costs work, whether it lands mid-shard or while the worker waits for one.
+    result = run_episodes(config, jobs, sink, workers=1, shard_size=1, progress=on_event)
     assert killed and not result.cancelled and result.restarts == 1
     assert [p.pid for p in _workers() if p.pid not in earlier] == []  # every pool is closed
     assert [e.index for e in sink.episodes] == [0, 1, 3, 4]
