@@ -58,13 +58,14 @@ if TYPE_CHECKING:
 
 COMMIT_SHARE = 0.02
 """By default, the most of the writing time that commits may take."""
-VIDEO_FILE_MB = 4
+VIDEO_FILE_MB = 2
 """Where a camera's video file ends and the next begins (LeRobot's default is 200 MB).
 
 LeRobot appends each episode by rewriting the file it joins (a remux of every packet):
 measured here at 224x224, 20 ms a camera at 3 MB, 50 ms at 9 MB, 110 ms at 22 MB, so with
-large files appending would soon cost more than encoding. 4 MB is about 7 episodes of 180
-frames a camera at 224x224."""
+large files appending would soon cost more than encoding. 2 MB is about 3.5 episodes of
+180 frames a camera at 224x224; going from 4 MB to 2 MB cut the writer's CPU per episode in
+``benchmarks/generate.py`` from 0.246-0.263 s to 0.232-0.235 s."""
 PARTIAL = "dataset.partial"
 OLD = "dataset.old"
 POSE_NAMES = ("qw", "qx", "qy", "qz", "x", "y", "z")

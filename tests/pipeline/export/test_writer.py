@@ -205,6 +205,32 @@ def test_camera_videos_use_the_chosen_codec_and_decode(
         DatasetWriter.open(ws, replace(spec, video_codec=other), resume=True)  # type: ignore[arg-type]
 
 
+def test_episodes_across_several_video_files_decode(
+    tmp_path: Path,
+    spec: DatasetSpec,
+    episodes: list[RenderedEpisode],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from pipeline.export import writer
+
+    monkeypatch.setattr(writer, "VIDEO_FILE_MB", 1e-4)  # every episode starts a new file
+    ws = new_workspace(tmp_path)
+    with DatasetWriter.open(ws, replace(spec, video_codec="h264"), resume=False) as w:
+        for ep in episodes:
+            w.write_episode(ep)
+    cam = spec.cameras[0]
+    key = f"observation.images.{cam}"
+    files = sorted((ws.dataset_dir / "videos" / key).rglob("*.mp4"))
+    assert len(files) == len(episodes)
+    ds = open_dataset(ws.dataset_dir)
+    for k, ep in enumerate(episodes):
+        start = int(ds.meta.episodes[k]["dataset_from_index"])
+        for t in (0, ep.length - 1):
+            frame = np.asarray(item(ds, start + t)[key]).transpose(1, 2, 0) * 255.0
+            errors = [np.abs(frame - other.images[cam][t]).mean() for other in episodes]
+            assert errors[k] < 4.0 and int(np.argmin(errors)) == k  # this episode's own frame
+
+
 def test_eef_action_dataset(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
