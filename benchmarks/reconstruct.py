@@ -6,8 +6,8 @@ Synthetic tasks (``pipeline.synthetic``): registered fraction, median camera
 rotation error after a similarity alignment to the true cameras, Chamfer
 distance from the reconstructed object surface to the true meshes (share of
 the objects' bounding-box diagonal) and PSNR of the textured meshes rendered
-from every third scan view (object pixels). Note: the texture is baked from all
-views, so the PSNR views are not strictly held back. Real capture
+from every third scan view (object pixels), views held out of the textures (they
+still count for the cameras and the geometry). Real capture
 (``../shared/data/co3d_apple``): registered images and rotation error.
 """
 
@@ -71,8 +71,10 @@ def synthetic(name: str, size: str) -> dict[str, float]:
             ignore=shutil.ignore_patterns("assets", "dataset", "plans", "track"),
         )
         ws = Workspace.open(tmp / "t")
+        # Every third photo is held out of the textures and is where they are judged.
+        held = sorted(p.name for p in ws.scan_path().iterdir() if p.is_file())[::3]
         t0 = time.perf_counter()
-        res = run_reconstruct(ws)
+        res = run_reconstruct(ws, texture_held_out=held)
         seconds = time.perf_counter() - t0
         gt = json.loads((ws.ground_truth_dir / "scan_cameras.json").read_text())
         gtT = {im["file"]: as_matrix(np.asarray(im["T_world_cam"])) for im in gt["images"]}
@@ -136,7 +138,7 @@ def synthetic(name: str, size: str) -> dict[str, float]:
             return out, seen
 
         scores, gt_scores = [], []
-        for n in reg[::3]:
+        for n in [n for n in reg if n in held]:
             photo = cv2.cvtColor(cv2.imread(str(ws.scan_path() / n)), cv2.COLOR_BGR2RGB)
             img, mask = composite(world_meshes, K[n], np.linalg.inv(T[n]), photo.shape)
             scores.append(psnr(img, photo, mask))

@@ -14,7 +14,7 @@ import os
 import shutil
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,9 +83,21 @@ def object_box(xyz: F64, centres: F64) -> tuple[F64, F64, npt.NDArray[np.bool_]]
 
 
 def run_reconstruct(
-    ws: Workspace, *, progress: ProgressFn | None = None, cancel: threading.Event | None = None
+    ws: Workspace,
+    *,
+    progress: ProgressFn | None = None,
+    cancel: threading.Event | None = None,
+    texture_held_out: Collection[str] = (),
 ) -> ReconstructResult:
     """Reconstruct the scan into part assets under ``assets/``.
+
+    Args:
+        ws: The task.
+        progress: Called as the steps finish.
+        cancel: Set to stop at the next step.
+        texture_held_out: Scan image names used for the geometry but not for the textures,
+            so that renders of the textures can be judged on photos they were not made from
+            (``benchmarks/reconstruct.py``); empty for real use.
 
     Raises:
         R2R2RError: for an unusable scan (names the images or the step).
@@ -98,7 +110,7 @@ def run_reconstruct(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        result = _build(ws, tmp, settings, progress, cancel)
+        result = _build(ws, tmp, settings, progress, cancel, frozenset(texture_held_out))
         old = ws.root / f".assets.old-{os.getpid()}"
         shutil.rmtree(tmp / "work", ignore_errors=True)
         if ws.assets_dir.exists():
@@ -117,6 +129,7 @@ def _build(
     settings: Any,
     progress: ProgressFn | None,
     cancel: threading.Event | None,
+    held_out: frozenset[str],
 ) -> ReconstructResult:
     seconds: dict[str, float] = {}
     warnings: list[str] = []
@@ -169,6 +182,7 @@ def _build(
             T_cam_world=T,
         )
         for n, K, k1, T in zip(names, geo.K[reg], geo.dist_k1[reg], T_cw, strict=True)
+        if n not in held_out
     ]
     occluders = o3d.t.geometry.RaycastingScene()
     occluders.add_triangles(

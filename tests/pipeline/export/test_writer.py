@@ -223,8 +223,10 @@ def test_episodes_across_several_video_files_decode(
     files = sorted((ws.dataset_dir / "videos" / key).rglob("*.mp4"))
     assert len(files) == len(episodes)
     ds = open_dataset(ws.dataset_dir)
+    meta = ds.meta.episodes
+    assert meta is not None
     for k, ep in enumerate(episodes):
-        start = int(ds.meta.episodes[k]["dataset_from_index"])
+        start = int(meta[k]["dataset_from_index"])
         for t in (0, ep.length - 1):
             frame = np.asarray(item(ds, start + t)[key]).transpose(1, 2, 0) * 255.0
             errors = [np.abs(frame - other.images[cam][t]).mean() for other in episodes]

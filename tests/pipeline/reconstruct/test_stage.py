@@ -157,3 +157,23 @@ def test_a_part_edit_reuses_the_scan_geometry(reconstructed_mug, tmp_path):
     photo.unlink()
     run_reconstruct(ws)
     assert json.loads((ws.assets_dir / "report.json").read_text())["geometry_from_cache"] is False
+
+
+@pytest.mark.slow
+def test_photos_held_out_of_the_textures_still_count_for_the_geometry(reconstructed_mug, tmp_path):
+    """With every photo held out, the cameras stay the same and no texel gets a colour."""
+    import json
+    import shutil
+
+    from PIL import Image
+
+    root = tmp_path / "mug"
+    shutil.copytree(reconstructed_mug, root)
+    ws = Workspace.open(root)
+    cameras = (ws.assets_dir / "cameras.json").read_text()
+    photos = [p.name for p in (root / "inputs" / "scan").iterdir()]
+    run_reconstruct(ws, texture_held_out=photos)
+    assert (ws.assets_dir / "cameras.json").read_text() == cameras
+    parts = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
+    textures = [np.asarray(Image.open(ws.assets_dir / p["texture"])) for p in parts if p["texture"]]
+    assert textures and all(not t.any() for t in textures)
