@@ -35,9 +35,9 @@ I64 = npt.NDArray[np.int64]
 FACING_POWER = 2.0
 """How sharply a texel prefers the photos that face it (weight ``cos(angle)^FACING_POWER``).
 
-Measured on the five examples against photos held out of the textures: 2 gave 18.6-19.9 dB,
-4 gave 18.2-19.5 and 16 gave 17.1-18.5. Sharper choices leave the views' remaining
-misregistration (mm-scale surface error) as edges the photos do not have."""
+Measured on the five small examples against photos held out of the textures: 2 gave
+18.6-19.9 dB, 4 gave 18.2-19.5 and 16 gave 17.1-18.5. Sharper choices leave the views'
+remaining misregistration (mm-scale surface error) as edges the photos do not have."""
 GRASP_VOXELS = 64  # voxels along a part's longest side for its grasp solid
 FLOOR_BAND_M = 0.015  # a part whose surface ends this close to the table rests on it
 MIN_FILL = 0.5  # a filled solid under this share of its convex hull means the surface was open
