@@ -15,6 +15,11 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+# pandas is imported lazily by plotly (the track's plot, in a GUI callback's thread) and by
+# lerobot (in a generation's thread). Two threads importing it at once can meet it half
+# initialised ("partially initialized module 'pandas'", seen in the load test), so it is
+# imported here, before the app starts any thread.
+import pandas  # noqa: F401
 import viser
 import viser._messages as viser_messages
 
