@@ -336,8 +336,10 @@ def render_views(
     scene.add_triangles(
         o3d.core.Tensor(mesh_v.astype(np.float32)), o3d.core.Tensor(mesh_f.astype(np.uint32))
     )
+    # Open3D casts pixel (i, j) through (i + 0.5, j + 0.5); K has OpenCV's integer centres.
+    K_o3d = K + np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 0.5], [0.0, 0.0, 0.0]])
     rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
-        o3d.core.Tensor(K), o3d.core.Tensor(T_cam_world), width, height
+        o3d.core.Tensor(K_o3d), o3d.core.Tensor(T_cam_world), width, height
     )
     hit = scene.cast_rays(rays)
     ok = np.isfinite(hit["t_hit"].numpy())

@@ -220,6 +220,7 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
             continue
         cam = rec.cameras[im.camera_id]
         K[i] = cam.calibration_matrix()
+        K[i, :2, 2] -= 0.5  # COLMAP puts pixel centres at +0.5, OpenCV (cv2.remap) at 0
         k1[i] = float(cam.params[3]) if len(cam.params) > 3 else 0.0
         T[i] = np.eye(4)
         T[i, :3] = im.cam_from_world().matrix()

@@ -33,6 +33,18 @@ def _camera(x: float):
     return T
 
 
+def test_render_views_puts_pixel_centres_at_integer_coordinates():
+    # A plane's edge that K projects to u = 80.25: OpenCV's pixel 80 (centre 80.0) is left of
+    # it, pixel 81 right. Rendering with pixel centres at +0.5 would cover pixel 80 too.
+    K = np.array([[300.0, 0, 80], [0, 300.0, 60], [0, 0, 1]])
+    x0 = 0.25 * 0.4 / 300.0
+    v = np.array([[x0, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [x0, 0.1, 0.0]])
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    uv = np.zeros((4, 2))
+    _, mask = render_views(v, f, uv, np.zeros((4, 4, 3), np.uint8), K, _camera(0.0), 160, 120)
+    assert not mask[60, 80] and mask[60, 81]
+
+
 def test_baked_texture_reproduces_the_photos():
     v, f = _plane()
     K = np.array([[300.0, 0, 80], [0, 300.0, 60], [0, 0, 1]])

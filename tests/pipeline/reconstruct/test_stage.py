@@ -90,6 +90,11 @@ def test_mug_example_assets_are_accurate_and_loadable(reconstructed_mug):
         np.stack([gtT[im["file"]] for im in reg]),
     )
     assert np.median(errs) < 1.5
+    # Intrinsics in OpenCV's pixel convention (centres at integers), as the true ones: COLMAP
+    # keeps the principal point at the image centre in its own (+0.5) convention.
+    K_true = np.asarray(gt["K"])
+    for im in reg:
+        assert np.allclose(np.asarray(im["K"])[:2, 2], K_true[:2, 2], atol=1e-6)
     # The scale hint (largest object's extent) makes the frame metric: the similarity is ~1.
     assert abs(np.cbrt(np.linalg.det(S[:3, :3])) - 1.0) < 0.15
 
