@@ -107,6 +107,34 @@ def _texel_surface(uv: F64, faces: I64, size: int) -> tuple[I64, I64, F64]:
     return texel, prim[ok], bary[ok]
 
 
+def observe(
+    view: View, points: F64, normals: F64, occluders: o3d.t.geometry.RaycastingScene
+) -> tuple[I64, F64, F64]:
+    """Which of ``points (N, 3)`` (world, with unit ``normals``) ``view`` sees unoccluded.
+
+    Returns:
+        Their indices ``(k,)``, their bilinear colours in the photo ``(k, 3)`` and the
+        cosine between their normal and the ray to the camera ``(k,)``.
+    """
+    R, t = view.T_cam_world[:3, :3], view.T_cam_world[:3, 3]
+    centre = -R.T @ t
+    to_cam = centre - points
+    dist = np.linalg.norm(to_cam, axis=1)
+    cos = np.abs(np.sum(normals * to_cam, axis=1)) / np.maximum(dist, 1e-12)
+    pc = points @ R.T + t
+    z = pc[:, 2]
+    u = view.K[0, 0] * pc[:, 0] / np.maximum(z, 1e-9) + view.K[0, 2]
+    v = view.K[1, 1] * pc[:, 1] / np.maximum(z, 1e-9) + view.K[1, 2]
+    h, w = view.image.shape[:2]
+    cand = np.flatnonzero((z > 0) & (cos > 0.15) & (u >= 0) & (u < w - 1) & (v >= 0) & (v < h - 1))
+    if len(cand):
+        d = to_cam[cand] / dist[cand, None]
+        rays = np.c_[np.broadcast_to(centre, (len(cand), 3)), -d].astype(np.float32)
+        t_hit = occluders.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        cand = cand[t_hit >= dist[cand] - 0.004 - 0.01 * dist[cand]]
+    return cand, sample(view.image, u[cand], v[cand]), cos[cand]
+
+
 def bake_texture(
     vertices: F64,
     faces: I64,
@@ -136,29 +164,8 @@ def bake_texture(
     acc = np.zeros((len(p), 3))
     wsum = np.zeros(len(p))
     for view in views:
-        R, t = view.T_cam_world[:3, :3], view.T_cam_world[:3, 3]
-        centre = -R.T @ t
-        to_cam = centre - p
-        dist = np.linalg.norm(to_cam, axis=1)
-        cos = np.abs(np.sum(n * to_cam, axis=1)) / np.maximum(dist, 1e-12)
-        pc = p @ R.T + t
-        z = pc[:, 2]
-        u = view.K[0, 0] * pc[:, 0] / np.maximum(z, 1e-9) + view.K[0, 2]
-        v = view.K[1, 1] * pc[:, 1] / np.maximum(z, 1e-9) + view.K[1, 2]
-        h, w = view.image.shape[:2]
-        cand = np.flatnonzero(
-            (z > 0) & (cos > 0.15) & (u >= 0) & (u < w - 1) & (v >= 0) & (v < h - 1)
-        )
-        if len(cand) == 0:
-            continue
-        d = to_cam[cand] / dist[cand, None]
-        rays = np.c_[np.broadcast_to(centre, (len(cand), 3)), -d].astype(np.float32)
-        t_hit = occluders.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        seen = cand[t_hit >= dist[cand] - 0.004 - 0.01 * dist[cand]]
-        if len(seen) == 0:
-            continue
-        colour = sample(view.image, u[seen], v[seen])
-        wt = cos[seen] ** FACING_POWER
+        seen, colour, cos = observe(view, p, n, occluders)
+        wt = cos**FACING_POWER
         acc[seen] += wt[:, None] * colour
         wsum[seen] += wt
     tex = np.zeros((size * size, 3), np.float64)

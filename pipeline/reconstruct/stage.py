@@ -31,6 +31,7 @@ from ..task import Workspace, inputs_digest, require_upstream, write_manifest
 from ..task.sections.reconstruct import ReconstructSettings
 from ._geometry import Geometry, geometry_key, load_geometry, save_geometry
 from .dense import fuse
+from .exposure import normalised, view_gains
 from .groups import apply_edits, build_hierarchy, group_id, hierarchy_json, part_labels, parts_at
 from .images import ScanImages, load_scan
 from .meshes import View, grasp_mesh, render_asset, submesh, write_render_mesh
@@ -189,6 +190,8 @@ def _build(
         o3d.core.Tensor(pts.astype(np.float32)),
         o3d.core.Tensor(np.asarray(mesh.triangles).astype(np.uint32)),
     )
+    gains = view_gains(pts, nrm, views, occluders) if views else np.ones((0, 3))
+    views = normalised(views, gains)
     parts_doc: list[dict[str, Any]] = []
     part_index: dict[int, int] = {}
     for i, d in enumerate(drafts):
@@ -338,6 +341,9 @@ def _build(
             "parts_found": len(names_out),
             "parts": list(names_out),
             "scale_source": source,
+            "exposure_gains": [round(float(gains.min()), 4), round(float(gains.max()), 4)]
+            if len(gains)
+            else None,
             "warnings": list(warnings),
         },
     )
