@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,13 +22,16 @@ from ..errors import R2R2RError
 from ..progress import ProgressFn, report
 from ._assets import SceneModel
 from .camera import calibrate
-from .follow import Tracker, TrackerSettings
+from .follow import KEY_MIN, Tracker, TrackerSettings, track_back
 from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-7"
+RAW_VERSION = "track-raw-8"
 CALIBRATION_FRAMES = 8
+BACK_MAX_FRAMES = 150
+"""Frames kept for tracking a part back from where it is found again (a longer loss is
+tracked back over its last ones): 150 frames at 640x480 hold about 180 MB."""
 
 
 RNG_SEED = 0
@@ -64,6 +68,7 @@ class RawTrack:
         hand_frames: ``(D,)`` frame of each hand detection, ``hand_right (D,)`` its side,
             ``hand_score (D,)``, ``hand_xy (D, 21, 2)``, ``hand_metric (D, 21, 3)``.
         hands_every: Hand detection ran on every n-th frame.
+        back_frames: Measurements made by tracking a part back from where it was found again.
         seconds: Wall time of the pass; ``hand_seconds`` of it spent in MediaPipe;
             ``cpu_seconds`` the process CPU time it used (all threads).
     """
@@ -83,6 +88,7 @@ class RawTrack:
     hand_xy: F64
     hand_metric: F64
     hands_every: int
+    back_frames: int
     seconds: float
     hand_seconds: float
     cpu_seconds: float
@@ -125,6 +131,7 @@ class RawTrack:
         except (FileNotFoundError, KeyError, ValueError, OSError):
             return None
         fields["hands_every"] = int(fields["hands_every"])
+        fields["back_frames"] = int(fields["back_frames"])
         fields["K_source"] = str(fields["K_source"])
         fields["calibration_warning"] = str(fields["calibration_warning"])
         fields["seconds"] = float(fields["seconds"])
@@ -183,6 +190,11 @@ def raw_pass(
     hand_s = 0.0
     total = max(info.frames, 1)
     f = -1
+    kept: deque[tuple[int, npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] = deque(
+        maxlen=BACK_MAX_FRAMES
+    )
+    lost_since: dict[int, int] = {}
+    back_frames = 0
     try:
         for f, bgr in enumerate(iter_frames(info)):
             if cancel is not None and cancel.is_set():
@@ -197,6 +209,30 @@ def raw_pass(
             measured.append([obs[i].T_cam_part is not None for i in range(P)])
             inl.append([float(obs[i].inliers) for i in range(P)])
             err.append([obs[i].error_px for i in range(P)])
+            for i in range(P):
+                o = obs[i]
+                if o.T_cam_part is None:
+                    lost_since.setdefault(i, f)
+                    continue
+                if i not in lost_since or o.inliers < KEY_MIN:
+                    continue  # a weak re-find keeps the loss open: a firm one is tracked back
+                # Found again: carry it back through the frames it was lost (or weak) in.
+                start = lost_since.pop(i)
+                frames = [(gray, bgr)] + [(g, b) for k, g, b in reversed(kept) if k >= start]
+                back = track_back(scene, K, i, o.T_cam_part, frames, settings, cal.table)
+                for k, ob in zip(range(f - 1, -1, -1), back, strict=False):
+                    assert ob.T_cam_part is not None
+                    if measured[k][i] and inl[k][i] >= ob.inliers:
+                        continue
+                    Ts[k][i] = ob.T_cam_part
+                    measured[k][i] = True
+                    inl[k][i] = float(ob.inliers)
+                    err[k][i] = ob.error_px
+                    back_frames += 1
+            if lost_since:
+                kept.append((f, gray, bgr))
+            else:
+                kept.clear()
             if f % hands_every == 0:
                 th = time.perf_counter()
                 hand_rows += [(f, d) for d in detector.detect(bgr)]
@@ -227,6 +263,7 @@ def raw_pass(
         hand_xy=np.array([d.xy for _, d in hand_rows]).reshape(-1, 21, 2),
         hand_metric=np.array([d.metric for _, d in hand_rows]).reshape(-1, 21, 3),
         hands_every=hands_every,
+        back_frames=back_frames,
         seconds=time.perf_counter() - t0,
         hand_seconds=hand_s,
         cpu_seconds=time.process_time() - c0,

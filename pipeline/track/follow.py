@@ -17,10 +17,15 @@ is found again from its own video: while it is tracked well, SIFT features
 inside its outline are kept every few frames with their 3D points on its mesh
 (the same camera and light, so they match where the scan's do not). A child
 never found starts where its parent holds it in the scan.
+
+A part found again after a loss is tracked back from there (:func:`track_back`)
+through the frames it was lost in, while enough of its points hold: a part the
+hand covers is most often partly in view through much of the loss.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -62,6 +67,7 @@ KEY_EVERY = 10  # frames between captures of a well-tracked part's own-video fea
 KEY_MAX = 600  # own-video features kept per part (the newest)
 KEY_MIN = 20  # inliers of a pose whose features are kept; features needed to find a part by them
 KEY_RATIO = 0.8
+BACK_ERROR_GROWTH = 1.5  # a backward track ends where its error grows past this times its median
 
 
 @dataclass(frozen=True)
@@ -130,6 +136,7 @@ class Tracker:
         K: F64,
         settings: TrackerSettings | None = None,
         T_cam_world: F64 | None = None,
+        parts: list[int] | None = None,
     ) -> None:
         """Set up matchers and per-part state.
 
@@ -139,31 +146,33 @@ class Tracker:
             settings: Tracker knobs.
             T_cam_world: ``(4, 4)`` the table (world) frame in the camera, when known: poses
                 below the table are then re-matched or rejected.
+            parts: Indices of the parts to track (default: all of them).
         """
+        chosen = [p for p in scene.parts if parts is None or p.index in parts]
         self.scene = scene
         self.K = K
         self.T_world_cam = None if T_cam_world is None else np.linalg.inv(T_cam_world)
         self.settings = settings or TrackerSettings()
-        self.matcher = Matcher(scene, table=False)
-        self.part_matchers = {p.index: Matcher(scene, [p.index], table=False) for p in scene.parts}
+        self.matcher = Matcher(scene, [p.index for p in chosen], table=False)
+        self.part_matchers = {p.index: Matcher(scene, [p.index], table=False) for p in chosen}
         self.sift = cv2.SIFT.create(
             nfeatures=self.settings.sift_features, contrastThreshold=SIFT_CONTRAST
         )
         self.sift_roi = cv2.SIFT.create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
-        self.tracks = {p.index: _Track() for p in scene.parts}
+        self.tracks = {p.index: _Track() for p in chosen}
         self._T_parent_child = {
             p.index: np.linalg.inv(scene.parts[p.parent].T_world_part_scan) @ p.T_world_part_scan
-            for p in scene.parts
+            for p in chosen
             if p.parent is not None
         }
-        self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in scene.parts}
+        self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in chosen}
         self._hull = {
             p.index: (
                 s.vertices[:: max(1, len(s.vertices) // 500)]
                 if (s := self.surfaces[p.index]) is not None
                 else p.points.astype(np.float64)
             )
-            for p in scene.parts
+            for p in chosen
         }
         self._gray: npt.NDArray[np.uint8] | None = None
         self._bgr: npt.NDArray[np.uint8] | None = None
@@ -534,6 +543,32 @@ class Tracker:
             return False
         return self._sink(i, T_cam_part) > max(BELOW_TABLE_M, 0.25 * self.scene.parts[i].size)
 
+    def start(
+        self,
+        i: int,
+        T_cam_part: F64,
+        gray: npt.NDArray[np.uint8],
+        bgr: npt.NDArray[np.uint8] | None = None,
+    ) -> bool:
+        """Take part ``i`` as at ``T_cam_part`` in this frame (a pose measured elsewhere).
+
+        Its scan features matched around that pose, and corners on its outline, become the
+        flow points the next :meth:`step` tracks. Returns False when too few were found.
+        """
+        self.frame += 1
+        self._gray, self._bgr = gray, bgr
+        t = self.tracks[i]
+        t.points, t.xy = t.points[:0], t.xy[:0]
+        fit = self._anchor_roi(gray, i, T_cam_part)
+        if fit is not None:
+            t.points, t.xy = _dedupe(fit.points, fit.xy)
+        self._replenish(i, T_cam_part)
+        if len(t.points) < 6:
+            return False
+        t.T, t.T_prev, t.lost, t.found = T_cam_part, None, 0, True
+        self._prev_gray = gray
+        return True
+
     def step(
         self, gray: npt.NDArray[np.uint8], bgr: npt.NDArray[np.uint8] | None = None
     ) -> dict[int, Observation]:
@@ -584,11 +619,59 @@ class Tracker:
         for i, t in self.tracks.items():
             par = self.scene.parts[i].parent
             T_child = obs[i].T_cam_part
-            T_par = self.tracks[par].T if par is not None and not self.tracks[par].lost else None
+            tp = self.tracks.get(par) if par is not None else None
+            T_par = tp.T if tp is not None and not tp.lost else None
             if T_child is not None and T_par is not None:
                 t.T_rel_parent = np.linalg.inv(T_par) @ T_child
         self._prev_gray = gray
         return obs
+
+
+def track_back(
+    scene: SceneModel,
+    K: F64,
+    i: int,
+    T_cam_part: F64,
+    frames: Sequence[tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8] | None]],
+    settings: TrackerSettings | None = None,
+    T_cam_world: F64 | None = None,
+) -> list[Observation]:
+    """Part ``i`` tracked backwards from a pose found after a loss.
+
+    A part re-found after the hand covered it was most often visible, if only in part,
+    through much of the loss: the forward track lost it and re-detection needs many
+    features, but flow started from the re-found pose carries it back through frames where
+    too little of it shows for a fresh search.
+
+    Args:
+        scene: The scene model.
+        K: ``(3, 3)`` demo camera intrinsics.
+        i: The part.
+        T_cam_part: ``(4, 4)`` its pose in the first of ``frames``.
+        frames: ``(grey, colour or None)`` frames, newest first: the re-found frame, then
+            the lost frames before it.
+        settings: Tracker knobs.
+        T_cam_world: ``(4, 4)`` the table frame in the camera, when known.
+
+    Returns:
+        One observation per frame after the first, newest first, up to the first frame
+        with fewer than ``KEY_MIN`` inliers or a reprojection error ``BACK_ERROR_GROWTH``
+        times the median before it.
+    """
+    if not frames:
+        return []
+    tracker = Tracker(scene, K, settings, T_cam_world=T_cam_world, parts=[i])
+    if not tracker.start(i, T_cam_part, *frames[0]):
+        return []
+    out: list[Observation] = []
+    for gray, bgr in frames[1:]:
+        o = tracker.step(gray, bgr)[i]
+        if o.T_cam_part is None or o.inliers < KEY_MIN:
+            break  # fewer points than this slide with the hand over them: no measurement
+        if out and o.error_px > BACK_ERROR_GROWTH * float(np.median([b.error_px for b in out])):
+            break  # the points start to slide (onto the hand closing over the part)
+        out.append(o)
+    return out
 
 
 def _dedupe(points: F32, xy: F32, min_px: float = 1.5) -> tuple[F32, F32]:

@@ -457,6 +457,7 @@ def run_track(
         "seconds": time.perf_counter() - t_start,
         "raw_pass_seconds": raw.seconds,
         "hand_seconds": raw.hand_seconds,
+        "frames_tracked_back": raw.back_frames,
         "cpu_seconds": raw.cpu_seconds,
         "fps": fps,
         "cached_raw_pass": cached,

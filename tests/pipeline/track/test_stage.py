@@ -226,3 +226,35 @@ def test_a_part_never_found_is_searched_for_on_a_back_off(toy: Workspace) -> Non
     # Back-off: every 2, 4, 8, 16 frames over the first 40, then every NEVER_FOUND_MAX_EVERY.
     assert searches <= 5 + 3 + 2 + 1 + frames // NEVER_FOUND_MAX_EVERY + 1
     assert found > 0.5 * frames  # the real part is tracked all the same
+
+
+def test_a_part_tracked_back_from_a_later_pose_agrees_with_the_forward_track(
+    toy: Workspace,
+) -> None:
+    """``track_back`` from frame 50 retraces, frame by frame, what the forward pass measured."""
+    import cv2
+
+    from pipeline.track._assets import demo_intrinsics, load_scene
+    from pipeline.track.follow import Tracker, track_back
+    from pipeline.track.video import iter_frames, probe_video
+
+    scene = load_scene(toy.assets_dir)
+    info = probe_video(toy.demo_path(toy.load()))
+    K = demo_intrinsics(scene, info.width, info.height, None)
+    part = scene.parts[0].index
+    tracker = Tracker(scene, K)
+    frames, forward = [], []
+    for f, bgr in enumerate(iter_frames(info)):
+        if f > 50:
+            break
+        gray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        frames.append((gray, bgr))
+        forward.append(tracker.step(gray, bgr)[part].T_cam_part)
+    fwd_poses = [T for T in forward[20:] if T is not None]
+    assert len(fwd_poses) == 31
+    back = track_back(scene, K, part, fwd_poses[-1], frames[50:19:-1])
+    assert len(back) == 30  # frames 49 down to 20, none lost
+    est = np.stack([o.T_cam_part for o in back if o.T_cam_part is not None])
+    fwd = np.stack(fwd_poses[-2::-1])
+    assert np.median(_rot_err(est, fwd)) < 1.0
+    assert np.median(np.linalg.norm(est[:, :3, 3] - fwd[:, :3, 3], axis=1)) < 0.005
