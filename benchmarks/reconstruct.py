@@ -128,12 +128,10 @@ def synthetic(name: str, size: str) -> dict[str, float]:
             depth = np.full(shape[:2], np.inf)
             seen = np.zeros(shape[:2], bool)
             for v, f, uv, tex in meshes_:
-                img, mask = render_views(v, f, uv, tex, K_, T_cw, shape[1], shape[0])
-                pc = v @ T_cw[:3, :3].T + T_cw[:3, 3]
-                z = float(np.median(pc[:, 2]))
-                closer = mask & (z < depth)
+                img, mask, z = render_views(v, f, uv, tex, K_, T_cw, shape[1], shape[0])
+                closer = mask & (z < depth)  # pixel by pixel: parts overlap in the image
                 out[closer] = img[closer]
-                depth[closer] = z
+                depth[closer] = z[closer]
                 seen |= mask
             return out, seen
 

@@ -337,8 +337,13 @@ def render_views(
     T_cam_world: F64,
     width: int,
     height: int,
-) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_]]:
-    """Ray-cast render of a textured mesh from one camera: ``(image RGB, mask)`` (for evaluation)."""
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_], F64]:
+    """Ray-cast render of a textured mesh from one camera (for evaluation).
+
+    Returns:
+        ``(image RGB, mask, depth)``: depth is each pixel's ray length to the mesh (metres,
+        inf off it), for compositing several meshes pixel by pixel.
+    """
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
         o3d.core.Tensor(mesh_v.astype(np.float32)), o3d.core.Tensor(mesh_f.astype(np.uint32))
@@ -361,4 +366,4 @@ def render_views(
     out[ok] = np.clip(
         np.round(sample(texture, t[:, 0] * s - 0.5, t[:, 1] * s - 0.5)), 0, 255
     ).astype(np.uint8)
-    return out, ok
+    return out, ok, np.where(ok, hit["t_hit"].numpy().astype(np.float64), np.inf)

@@ -41,7 +41,7 @@ def test_render_views_puts_pixel_centres_at_integer_coordinates():
     v = np.array([[x0, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [x0, 0.1, 0.0]])
     f = np.array([[0, 1, 2], [0, 2, 3]])
     uv = np.zeros((4, 2))
-    _, mask = render_views(v, f, uv, np.zeros((4, 4, 3), np.uint8), K, _camera(0.0), 160, 120)
+    _, mask, _ = render_views(v, f, uv, np.zeros((4, 4, 3), np.uint8), K, _camera(0.0), 160, 120)
     assert not mask[60, 80] and mask[60, 81]
 
 
@@ -67,7 +67,8 @@ def test_baked_texture_reproduces_the_photos():
     occ.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
     rv, rf, ruv, tex = render_asset(v, f, 2000, views, occ)
     assert len(rf) <= 2000 and ruv.shape == (len(rv), 2)
-    img, mask = render_views(rv, rf, ruv, tex, K, views[1].T_cam_world, 160, 120)
+    img, mask, depth = render_views(rv, rf, ruv, tex, K, views[1].T_cam_world, 160, 120)
+    assert np.allclose(depth[mask], 0.4, atol=0.01)  # the plane, 40 cm under the camera
     assert mask.mean() > 0.5
     assert psnr(img, views[1].image, mask) > 18.0
 
