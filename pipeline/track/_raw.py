@@ -29,9 +29,9 @@ from .video import VideoInfo, iter_frames
 F64 = npt.NDArray[np.float64]
 RAW_VERSION = "track-raw-8"
 CALIBRATION_FRAMES = 8
-BACK_MAX_FRAMES = 150
-"""Frames kept for tracking a part back from where it is found again (a longer loss is
-tracked back over its last ones): 150 frames at 640x480 hold about 180 MB."""
+BACK_MAX_MB = 200
+"""Memory for the frames kept to track a part back from where it is found again (a longer
+loss is tracked back over its last ones): 170 frames at 640x480, 25 at 1920x1080."""
 
 
 RNG_SEED = 0
@@ -190,9 +190,7 @@ def raw_pass(
     hand_s = 0.0
     total = max(info.frames, 1)
     f = -1
-    kept: deque[tuple[int, npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] = deque(
-        maxlen=BACK_MAX_FRAMES
-    )
+    kept: deque[tuple[int, npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] | None = None
     lost_since: dict[int, int] = {}
     back_frames = 0
     try:
@@ -209,6 +207,8 @@ def raw_pass(
             measured.append([obs[i].T_cam_part is not None for i in range(P)])
             inl.append([float(obs[i].inliers) for i in range(P)])
             err.append([obs[i].error_px for i in range(P)])
+            if kept is None:
+                kept = deque(maxlen=max(1, (BACK_MAX_MB << 20) // (gray.nbytes + bgr.nbytes)))
             for i in range(P):
                 o = obs[i]
                 if o.T_cam_part is None:
