@@ -23,7 +23,7 @@ from ..task.sections.reconstruct import ReconstructSettings
 from .table_frame import TableFrame
 
 F64 = npt.NDArray[np.float64]
-VERSION = "reconstruct-geometry-2"  # 2: K in OpenCV pixel coordinates
+VERSION = "reconstruct-geometry-3"  # 2: K in OpenCV pixel coordinates; 3: mirrored runs out
 
 
 @dataclass(frozen=True)

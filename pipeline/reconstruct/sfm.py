@@ -57,6 +57,8 @@ class SfmResult:
         mean_reprojection_px: Mean reprojection error.
         models: Number of separate models pycolmap made.
         features_per_image: SIFT features asked for per image.
+        mirrored: Images left out because :func:`mirrored_runs` found them registered on
+            the far side of the scene.
     """
 
     names: tuple[str, ...]
@@ -71,6 +73,47 @@ class SfmResult:
     mean_reprojection_px: float
     models: int
     features_per_image: int
+    mirrored: tuple[str, ...] = ()
+
+
+MIRROR_RUN = 3  # longest run of photos that can be registered on the wrong side
+MIRROR_NEIGHBOURS_DEG = 60.0  # the photos around such a run are turned this much at most
+MIRROR_AWAY_DEG = 120.0  # and the run at least this much from both
+
+
+def mirrored_runs(T_cam: F64) -> list[int]:
+    """Photos registered facing the scene from its far side: a near-symmetric object's trap.
+
+    A faucet or a box seen from behind can match its front well enough for SfM to place
+    a photo or two on the opposite side of the scan, turned about 180 degrees, with low
+    reprojection error. Photos are taken in order around the objects, so a short run
+    (at most ``MIRROR_RUN``) whose orientations are turned by more than ``MIRROR_AWAY_DEG``
+    from the photos just before and after it, while those two are within
+    ``MIRROR_NEIGHBOURS_DEG`` of each other, is such a misplacement.
+
+    Args:
+        T_cam: ``(I, 4, 4)`` world-to-camera poses in the scan's order, NaN where unregistered.
+
+    Returns:
+        Indices of the photos in such runs.
+    """
+    idx = [i for i in range(len(T_cam)) if np.all(np.isfinite(T_cam[i]))]
+
+    def angle(a: int, b: int) -> float:
+        """Rotation between two photos' orientations (turning about the scene: its azimuth)."""
+        R = T_cam[idx[a], :3, :3] @ T_cam[idx[b], :3, :3].T
+        return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+    out: set[int] = set()
+    for length in range(1, MIRROR_RUN + 1):
+        for s in range(1, len(idx) - length):
+            before, after = s - 1, s + length
+            run = range(s, s + length)
+            if angle(before, after) > MIRROR_NEIGHBOURS_DEG:
+                continue
+            if all(min(angle(k, before), angle(k, after)) > MIRROR_AWAY_DEG for k in run):
+                out.update(idx[k] for k in run)
+    return sorted(out)
 
 
 def features_for(n_images: int) -> int:
@@ -201,6 +244,13 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         )
     rec = max(models.values(), key=lambda r: r.num_reg_images())
     by_name = {im.name: im for im in rec.images.values() if im.has_pose}
+    posed = np.full((n, 4, 4), np.nan)
+    for i, name in enumerate(scan.names):
+        if name in by_name:
+            posed[i] = np.eye(4)
+            posed[i, :3] = by_name[name].cam_from_world().matrix()
+    mirrored = tuple(scan.names[i] for i in mirrored_runs(posed))
+    left_out = {by_name.pop(name).image_id for name in mirrored}
     missing = [name for name in scan.names if name not in by_name]
     if len(by_name) < n / 2:
         shown = ", ".join(missing[:6]) + (
@@ -228,10 +278,14 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
     with pycolmap.Database.open(db_path) as db:
         desc_of = {
             im.image_id: np.asarray(db.read_descriptors(im.image_id).data)
-            for im in rec.images.values()
-            if im.has_pose
+            for im in by_name.values()
         }
-    ids = list(rec.points3D.keys())
+    # A point needs two photos that are kept: the left-out ones triangulated in the wrong place.
+    ids = [
+        pid
+        for pid, p in rec.points3D.items()
+        if sum(el.image_id not in left_out for el in p.track.elements) >= 2
+    ]
     xyz = np.zeros((len(ids), 3))
     rgb = np.zeros((len(ids), 3), np.uint8)
     desc = np.zeros((len(ids), 128), np.float64)
@@ -241,6 +295,8 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         xyz[j] = p.xyz
         rgb[j] = p.color
         for el in p.track.elements:
+            if el.image_id in left_out:
+                continue
             desc[j] += desc_of[el.image_id][el.point2D_idx]
             length[j] += 1
     desc /= np.maximum(length, 1)[:, None]
@@ -257,4 +313,5 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         mean_reprojection_px=float(rec.compute_mean_reprojection_error()),
         models=len(models),
         features_per_image=nfeat,
+        mirrored=mirrored,
     )

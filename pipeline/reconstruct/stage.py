@@ -365,6 +365,11 @@ def _scan_geometry(
     missing = [n for n, r in zip(sfm.names, reg, strict=True) if not r]
     if missing:
         warnings.append(f"{len(missing)} images not registered: {', '.join(missing[:8])}")
+    if sfm.mirrored:
+        warnings.append(
+            f"left out {', '.join(sfm.mirrored)}: registered as if seen from the far side of "
+            "the scene (a near-symmetric object); photos closer together there would place them"
+        )
     step("sfm")
 
     T_sfm = sfm.T_cam_sfm[reg]
