@@ -249,8 +249,11 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         if name in by_name:
             posed[i] = np.eye(4)
             posed[i, :3] = by_name[name].cam_from_world().matrix()
-    mirrored = tuple(scan.names[i] for i in mirrored_runs(posed))
+    flipped = mirrored_runs(posed)
+    mirrored = tuple(scan.names[i] for i in flipped)
     left_out = {by_name.pop(name).image_id for name in mirrored}
+    T = posed
+    T[flipped] = np.nan
     missing = [name for name in scan.names if name not in by_name]
     if len(by_name) < n / 2:
         shown = ", ".join(missing[:6]) + (
@@ -263,7 +266,6 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
 
     K = np.full((n, 3, 3), np.nan)
     k1 = np.zeros(n)
-    T = np.full((n, 4, 4), np.nan)
     for i, name in enumerate(scan.names):
         im = by_name.get(name)
         if im is None:
@@ -272,8 +274,6 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         K[i] = cam.calibration_matrix()
         K[i, :2, 2] -= 0.5  # COLMAP puts pixel centres at +0.5, OpenCV (cv2.remap) at 0
         k1[i] = float(cam.params[3]) if len(cam.params) > 3 else 0.0
-        T[i] = np.eye(4)
-        T[i, :3] = im.cam_from_world().matrix()
 
     with pycolmap.Database.open(db_path) as db:
         desc_of = {
