@@ -42,6 +42,9 @@ def view_gains(
         points, normals = points[pick], normals[pick]
     normals = normals / (np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12)
     seen = [observe(v, points, normals, occluders) for v in views]
+    count = np.zeros(len(points), np.int64)
+    for idx, _, _ in seen:
+        count[idx] += 1
     log_gain = np.zeros((len(views), 3))
     for _ in range(ITERATIONS):
         acc = np.zeros((len(points), 3))
@@ -50,9 +53,6 @@ def view_gains(
             w = cos**FACING_POWER
             acc[idx] += w[:, None] * colour / np.exp(lg)
             wsum[idx] += w
-        count = np.zeros(len(points), np.int64)
-        for idx, _, _ in seen:
-            count[idx] += 1
         albedo = acc / np.maximum(wsum, 1e-12)[:, None]
         for k, (idx, colour, _) in enumerate(seen):
             ok = (count[idx] >= 2) & (colour > DARK).all(1) & (albedo[idx] > DARK).all(1)
