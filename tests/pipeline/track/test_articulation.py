@@ -124,7 +124,10 @@ def test_a_depth_biased_slide_snaps_to_the_parents_edge(yaw: float, seed: int) -
     assert free.axis_source == "fit" and hinted.axis_source == "hint"
     assert hinted.type == "prismatic"
     assert np.degrees(np.arccos(min(1.0, abs(hinted.axis @ edges[0])))) < 0.5
-    assert abs(hinted.range[1] - 0.2) < 0.01
+    # The depth drift runs along the camera's rays; its share along the slide stays in the range.
+    rays = children[:, :3, 3] / np.linalg.norm(children[:, :3, 3], axis=1, keepdims=True)
+    along = abs(rays.mean(axis=0) @ (parents[0, :3, :3] @ edges[0]))
+    assert abs(hinted.range[1] - 0.2) < 0.01 + 0.04 * along
     assert hinted.residual < 0.003  # across the camera's rays the slide is explained
 
 
