@@ -34,7 +34,8 @@ from .dense import fuse
 from .exposure import normalised, view_gains
 from .groups import apply_edits, build_hierarchy, group_id, hierarchy_json, part_labels, parts_at
 from .images import ScanImages, load_scan
-from .meshes import View, grasp_mesh, render_asset, submesh, write_render_mesh
+from .meshes import View, decimate, grasp_mesh, render_asset, submesh, write_render_mesh
+from .refine import refine_surface, search_range
 from .sfm import run_sfm
 from .table_frame import camera_centres, find_table, largest_object_extent, metric_scale
 
@@ -207,7 +208,9 @@ def _build(
         pid = len(parts_doc)
         part_index[i] = pid
         centre = v.mean(0)
-        rv, rf, ruv, tex = render_asset(v, f, settings.render_triangles, views, occluders)
+        dv, df = decimate(v, f, settings.render_triangles)
+        dv, df = refine_surface(dv, df, views, occluders, search_range(voxel))
+        rv, rf, ruv, tex = render_asset(dv, df, settings.render_triangles, views, occluders)
         folder = out / "parts" / str(pid)
         write_render_mesh(folder, rv - centre, rf, ruv, tex)
         g = grasp_mesh(v - centre, f, settings.grasp_triangles, floor_z=-float(centre[2]))
