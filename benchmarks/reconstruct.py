@@ -7,7 +7,10 @@ rotation error after a similarity alignment to the true cameras, Chamfer
 distance from the reconstructed object surface to the true meshes (share of
 the objects' bounding-box diagonal) and PSNR of the textured meshes rendered
 from every third scan view (object pixels), views held out of the textures (they
-still count for the cameras and the geometry). Real capture
+still count for the cameras and the geometry); the figure is the plain PSNR, and
+beside it the exposure-matched PSNR (each held-out photo's own exposure, which the
+examples jitter by up to 15%, fitted out by three gains) says how much of the miss
+is the photo's exposure rather than the texture. Real capture
 (``../shared/data/co3d_apple``): registered images and rotation error.
 """
 
@@ -39,6 +42,7 @@ from pipeline.reconstruct import run_reconstruct  # noqa: E402
 from pipeline.reconstruct.evaluate import (  # noqa: E402
     camera_rotation_errors_deg,
     chamfer_to_mesh,
+    exposure_matched_psnr,
     load_gt_meshes,
     psnr,
 )
@@ -135,11 +139,12 @@ def synthetic(name: str, size: str) -> dict[str, float]:
                 seen |= mask
             return out, seen
 
-        scores, gt_scores = [], []
+        scores, matched, gt_scores = [], [], []
         for n in [n for n in reg if n in held]:
             photo = cv2.cvtColor(cv2.imread(str(ws.scan_path() / n)), cv2.COLOR_BGR2RGB)
             img, mask = composite(world_meshes, K[n], np.linalg.inv(T[n]), photo.shape)
             scores.append(psnr(img, photo, mask))
+            matched.append(exposure_matched_psnr(img, photo, mask))
             img, mask = composite(gt_meshes, Kgt, np.linalg.inv(gtT[n]), photo.shape)
             gt_scores.append(psnr(img, photo, mask))
         return {
@@ -147,6 +152,7 @@ def synthetic(name: str, size: str) -> dict[str, float]:
             "rot_med_deg": float(np.median(errs)),
             "chamfer_rel": chamfer,
             "psnr_db": float(np.nanmedian(scores)),
+            "psnr_matched_db": float(np.nanmedian(matched)),
             "gt_psnr_db": float(np.nanmedian(gt_scores)),
             "parts": float(len(res.parts)),
             "gt_parts": float(len(meshes)),
@@ -202,7 +208,7 @@ def main() -> int:
         print(
             f"{name:18s} registered {r['registered']:.0%} (>=95%)  rot median {r['rot_med_deg']:.2f} deg (<=1)  "
             f"chamfer {r['chamfer_rel']:.2%} of diag (<=2%)  PSNR {r['psnr_db']:.1f} dB (>=22; exact mesh+albedo "
-            f"{r['gt_psnr_db']:.1f})  "
+            f"{r['gt_psnr_db']:.1f}; exposure-matched {r['psnr_matched_db']:.1f})  "
             f"parts {r['parts']:.0f} (gt {r['gt_parts']:.0f})  {r['seconds']:.0f}s"
         )
     if not args.no_co3d and CO3D.is_dir():

@@ -70,6 +70,24 @@ def psnr(a: npt.NDArray[np.uint8], b: npt.NDArray[np.uint8], mask: npt.NDArray[n
     return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
 
 
+def exposure_matched_psnr(
+    render: npt.NDArray[np.uint8], photo: npt.NDArray[np.uint8], mask: npt.NDArray[np.bool_]
+) -> float:
+    """PSNR (dB) over ``mask`` after scaling each colour channel of ``render`` onto ``photo``.
+
+    A held-out photo has its own exposure and white balance, which no texture can know;
+    the three least-squares gains take that out (the colour-corrected PSNR of view-synthesis
+    papers), leaving what the texture and the geometry get wrong.
+    """
+    if not np.any(mask):
+        return float("nan")
+    a = render[mask].astype(np.float64)
+    b = photo[mask].astype(np.float64)
+    gain = (a * b).sum(axis=0) / np.maximum((a * a).sum(axis=0), 1e-12)
+    mse = float(np.mean((a * gain - b) ** 2))
+    return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
+
+
 def load_gt_meshes(ground_truth: Path) -> dict[str, o3d.geometry.TriangleMesh]:
     """The true part meshes posed in the world at scan time, by part name."""
     import json
