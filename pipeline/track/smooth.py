@@ -5,22 +5,30 @@ in the tangent space of SO(3) x R^3 around every frame. It is centred, so a
 motion onset is not delayed, and it fits quadratics exactly, so smooth motion
 is not flattened. Frames whose measurement disagrees with the fit are dropped
 (re-fitted without them), short losses are bridged by the same fit, longer
-ones by slerp/lerp between the nearest good frames. User fixes pin a pose
+ones by slerp/lerp between the nearest good frames, eased where the part was
+still at one end of the loss and moving at the other (it started or stopped
+moving out of sight, so it is held, then accelerated to the speed it is seen
+with again). User fixes pin a pose
 (huge weight, kept as measured), user "bad" ranges drop the measurements.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
 
 PIN_WEIGHT = 1e4
+SPEED_FRAMES = 2  # fitted frames a gap end's speed is measured over
+STILL_SPEED = 0.0005  # metres a frame (rotation x half size included) below which a part is still
+STILL_RATIO = 0.25  # ... or this share of the speed at the gap's other end
+SLOWER = 0.9  # ends both under this share of a gap's mean speed: the move was inside the gap
 
 
 @dataclass(frozen=True)
@@ -102,21 +110,72 @@ def _fit_all(R: Rotation, t: F64, w: F64, h: int) -> tuple[F64, F64, B]:
     return q, out_t, ok
 
 
-def _bridge(q: F64, t: F64, have: B) -> tuple[F64, F64]:
-    """Fill frames without a fit: slerp/lerp between the nearest fitted frames, hold at the ends."""
+def _motion(q0: F64, t0: F64, q1: F64, t1: F64, size: float) -> float:
+    """How far apart two poses are: translation + rotation angle x half the part size, metres."""
+    angle = (Rotation.from_quat(q0).inv() * Rotation.from_quat(q1)).magnitude()
+    return float(np.linalg.norm(t1 - t0) + angle * size / 2)
+
+
+def _speed(q: F64, t: F64, have: B, f: int, step: int, size: float) -> float | None:
+    """Motion per frame over the :data:`SPEED_FRAMES` fitted frames beyond ``f`` (``step`` -1 or 1)."""
+    g = f + step * SPEED_FRAMES
+    if not 0 <= g < len(t) or not have[min(f, g) : max(f, g) + 1].all():
+        return None
+    return _motion(q[f], t[f], q[g], t[g], size) / SPEED_FRAMES
+
+
+def _gap_profile(q: F64, t: F64, have: B, a: int, b: int, size: float) -> F64:
+    """Interpolation weights in [0, 1] for the frames ``a + 1 .. b - 1`` of a gap.
+
+    By how the part moves at the gap's ends (still: under :data:`STILL_SPEED`, or under
+    :data:`STILL_RATIO` of the other end's speed, which a jittery track needs): moving at
+    both, linear; still at one and moving at the other, it started (stopped) out of sight,
+    so it is held until it must have been taken and then sped up with constant acceleration
+    to the speed it is seen with again (mirrored for a stop); still at both, or both slower
+    than the gap's mean speed (:data:`SLOWER`; it moved faster out of sight), the whole move
+    happened out of sight and follows a minimum-jerk profile (the smooth start and stop of a
+    human reach), which puts its onset into the gap rather than at the loss.
+    """
+    frames = np.arange(a + 1, b, dtype=np.float64)
+    linear = (frames - a) / (b - a)
+    va, vb = _speed(q, t, have, a, -1, size), _speed(q, t, have, b, 1, size)
+    if va is None or vb is None:
+        return linear
+    d = _motion(q[a], t[a], q[b], t[b], size)
+    if d < 1e-9:
+        return linear
+    # Both ends slower than the gap's mean speed: the part was faster in between.
+    slow = max(va, vb) < SLOWER * d / (b - a)
+    still_a = va < STILL_SPEED or va < STILL_RATIO * vb or slow
+    still_b = vb < STILL_SPEED or vb < STILL_RATIO * va or slow
+    if still_a and still_b:
+        return linear**3 * (10.0 - 15.0 * linear + 6.0 * linear**2)
+    if still_a:
+        start = max(float(a), b - 2.0 * d / vb)
+        return np.clip((frames - start) / (b - start), 0.0, 1.0) ** 2
+    if still_b:
+        end = min(float(b), a + 2.0 * d / va)
+        return 1.0 - np.clip(1.0 - (frames - a) / (end - a), 0.0, 1.0) ** 2
+    return linear
+
+
+def _bridge(q: F64, t: F64, have: B, size: float) -> tuple[F64, F64]:
+    """Fill frames without a fit between the nearest fitted frames (:func:`_gap_profile`), hold at the ends."""
     idx = np.flatnonzero(have)
     F = len(t)
     if len(idx) == 0 or len(idx) == F:
         return q, t
-    frames = np.arange(F)
-    t = np.stack([np.interp(frames, idx, t[idx, k]) for k in range(3)], axis=1)
-    from scipy.spatial.transform import Slerp
-
-    rots = Rotation.from_quat(q[idx])
-    if len(idx) == 1:
-        q = np.repeat(q[idx], F, axis=0)
-    else:
-        q = Slerp(idx, rots)(np.clip(frames, idx[0], idx[-1])).as_quat()
+    q, t = q.copy(), t.copy()
+    t[: idx[0]] = t[idx[0]]
+    t[idx[-1] + 1 :] = t[idx[-1]]
+    q[: idx[0]] = q[idx[0]]
+    q[idx[-1] + 1 :] = q[idx[-1]]
+    for a, b in itertools.pairwise(idx):
+        if b - a < 2:
+            continue
+        u = _gap_profile(q, t, have, int(a), int(b), size)
+        t[a + 1 : b] = t[a] + u[:, None] * (t[b] - t[a])
+        q[a + 1 : b] = Slerp([0.0, 1.0], Rotation.from_quat(q[[a, b]]))(u).as_quat()
     return q, t
 
 
@@ -189,7 +248,7 @@ def smooth_track(
     else:
         dist = np.full(F, F, dtype=np.int64)
     have &= dist <= max(1, s.half_window // 2)
-    q, ts = _bridge(q, ts, have)
+    q, ts = _bridge(q, ts, have, size)
     out = np.tile(np.eye(4), (F, 1, 1))
     out[:, :3, :3] = Rotation.from_quat(q).as_matrix()
     out[:, :3, 3] = ts

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from pipeline.track.hands import onset_and_stop
 from pipeline.track.smooth import confidence, low_confidence_segments, smooth_track
 
 
@@ -80,6 +81,40 @@ def test_gaps_are_bridged_and_ends_held() -> None:
     assert np.abs(out.T[20:35, :3, 3] - truth[20:35, :3, 3]).max() < 1e-6
     assert _rot_err(out.T[20:35], truth[20:35]).max() < 1e-4
     np.testing.assert_allclose(out.T[0], out.T[5], atol=1e-9)  # held before the first fit
+
+
+def test_a_part_picked_up_out_of_sight_is_held_until_it_moves() -> None:
+    # Still until frame 30, then constant acceleration; lost from frame 22 to 39.
+    F = 70
+    f = np.arange(F, dtype=float)
+    x = np.where(f < 30, 0.0, 0.5 * 0.0004 * (f - 30) ** 2)
+    truth = _poses(np.zeros((F, 3)), np.c_[x, np.zeros(F), np.full(F, 0.5)])
+    w = np.ones(F)
+    w[22:40] = 0.0
+    out = smooth_track(truth, w, 0.1)
+    err = np.linalg.norm(out.T[22:40, :3, 3] - truth[22:40, :3, 3], axis=1)
+    linear = np.interp(f[22:40], [21, 40], [x[21], x[40]])
+    assert err.max() < 0.3 * np.abs(linear - x[22:40]).max()
+    onset, seen = onset_and_stop(out.T, 0.1), onset_and_stop(truth, 0.1)
+    assert onset is not None and seen is not None and abs(onset[0] - seen[0]) <= 2
+
+
+def test_a_move_wholly_out_of_sight_starts_and_stops_smoothly() -> None:
+    # Still, then a 20 cm move from frame 30 to 50 (minimum jerk), then still; lost 20-59.
+    F = 80
+    f = np.arange(F, dtype=float)
+    u = np.clip((f - 30) / 20, 0, 1)
+    x = 0.2 * u**3 * (10 - 15 * u + 6 * u**2)
+    truth = _poses(np.zeros((F, 3)), np.c_[x, np.zeros(F), np.full(F, 0.5)])
+    w = np.ones(F)
+    w[20:60] = 0.0
+    out = smooth_track(truth, w, 0.1)
+    onset = onset_and_stop(out.T, 0.1)
+    # The truth is (31, 49); a linear fill gives the frames either side of the loss, (19, 60).
+    assert onset is not None and onset[0] >= 22 and onset[1] <= 57
+    linear = np.interp(f[20:60], [19, 60], [0.0, 0.2])
+    err = np.abs(out.T[20:60, 0, 3] - x[20:60])
+    assert err.mean() < np.abs(linear - x[20:60]).mean()
 
 
 def test_pins_are_exact_and_bad_ranges_dropped() -> None:
