@@ -8,8 +8,9 @@ weighted colour variance of a small tangent patch across the photos that see
 it, as in plane-sweep stereo), the offsets are smoothed over the mesh, and the
 search repeats at half the range around the result.
 
-Measured on the small examples against held-out photos: the render meshes'
-PSNR rose by 0.7 dB (toy), 0.7 dB (mug) and 1.4 dB (drawer).
+Measured against photos held out of the textures: on the full-size examples
+(60 photos at 1280 px) PSNR rose from 19.6/19.2/21.8/19.9/21.2 dB to
+20.0/21.0/23.8/21.1/23.0 dB (toy/mug/drawer/faucet/box), for about 2-5 s a part.
 """
 
 # open3d stubs reject valid numpy arguments.

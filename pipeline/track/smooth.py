@@ -5,10 +5,11 @@ in the tangent space of SO(3) x R^3 around every frame. It is centred, so a
 motion onset is not delayed, and it fits quadratics exactly, so smooth motion
 is not flattened. Frames whose measurement disagrees with the fit are dropped
 (re-fitted without them), short losses are bridged by the same fit, longer
-ones by slerp/lerp between the nearest good frames, eased where the part was
-still at one end of the loss and moving at the other (it started or stopped
-moving out of sight, so it is held, then accelerated to the speed it is seen
-with again). User fixes pin a pose
+ones by slerp/lerp between the nearest good frames, eased by how the part moved
+at the loss's ends: still at one end and moving at the other, it started (or
+stopped) out of sight, so it is held, then accelerated to the speed it is seen
+with again; slow at both, the whole move was out of sight and follows a
+minimum-jerk profile. User fixes pin a pose
 (huge weight, kept as measured), user "bad" ranges drop the measurements.
 """
 
