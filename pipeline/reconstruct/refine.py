@@ -10,7 +10,8 @@ search repeats at half the range around the result.
 
 Measured against photos held out of the textures: on the full-size examples
 (60 photos at 1280 px) PSNR rose from 19.6/19.2/21.8/19.9/21.2 dB to
-20.0/21.0/23.8/21.1/23.0 dB (toy/mug/drawer/faucet/box), for about 2-5 s a part.
+20.0/21.0/23.8/21.1/23.0 dB (toy/mug/drawer/faucet/box), for about 6 s a part
+(11k vertices, 40 photos, 2 cores).
 """
 
 # open3d stubs reject valid numpy arguments.
