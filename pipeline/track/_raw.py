@@ -219,7 +219,10 @@ def raw_pass(
                 # Found again: carry it back through the frames it was lost (or weak) in.
                 start = lost_since.pop(i)
                 frames = [(gray, bgr)] + [(g, b) for k, g, b in reversed(kept) if k >= start]
-                back = track_back(scene, K, i, o.T_cam_part, frames, settings, cal.table)
+                back = track_back(
+                    scene, K, i, o.T_cam_part, frames, settings, cal.table,
+                    skin_like=tracker.tracks[i].skin_like,
+                )  # fmt: skip
                 for k, ob in zip(range(f - 1, -1, -1), back, strict=False):
                     assert ob.T_cam_part is not None
                     if measured[k][i] and inl[k][i] >= ob.inliers:

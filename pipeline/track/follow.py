@@ -59,6 +59,7 @@ JUMP_MIN_INLIERS = 20
 SKIP_SKIN = True
 SKIN_LO = np.array([0, 140, 90], np.uint8)  # YCrCb
 SKIN_HI = np.array([255, 175, 125], np.uint8)
+SKIN_LIKE_SHARE = 0.5  # a part this much skin-coloured at its first pose gets no colour test
 SIFT_CONTRAST = 0.02
 NEVER_FOUND_MAX_EVERY = 32  # frames between full-frame searches for a part never found yet
 BELOW_TABLE_M = 0.03  # a pose sinking a part deeper (or 25% of its size) into the table is false
@@ -106,6 +107,7 @@ class _Track:
     key_desc: F32 = field(default_factory=lambda: np.zeros((0, 128), np.float32))
     key_last: int = -(10**9)
     T_rel_parent: F64 | None = None
+    skin_like: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -480,10 +482,15 @@ class Tracker:
         for x, y in np.round(t.xy).astype(int):
             cv2.circle(roi, (int(x - x0), int(y - y0)), 4, 0, -1)
         if self._bgr is not None and SKIP_SKIN:
-            # Corners on skin would anchor the hand to the part: leave them out.
+            # Corners on skin would anchor the hand to the part: leave them out, unless the
+            # part itself is skin-coloured (red, orange, wood), judged once at its first pose
+            # before a hand is on it: the test would leave such a part without corners.
             ycc = cv2.cvtColor(self._bgr[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb)
             skin = cv2.inRange(ycc, SKIN_LO, SKIN_HI)
-            roi[cv2.dilate(skin, np.ones((7, 7), np.uint8)) > 0] = 0
+            if t.skin_like is None:
+                t.skin_like = bool(np.mean(skin[roi > 0] > 0) > SKIN_LIKE_SHARE)
+            if not t.skin_like:
+                roi[cv2.dilate(skin, np.ones((7, 7), np.uint8)) > 0] = 0
         corners = cv2.goodFeaturesToTrack(gray[y0:y1, x0:x1], room, 0.01, 4, mask=roi, blockSize=5)
         if corners is None:
             return
@@ -635,6 +642,7 @@ def track_back(
     frames: Sequence[tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8] | None]],
     settings: TrackerSettings | None = None,
     T_cam_world: F64 | None = None,
+    skin_like: bool | None = None,
 ) -> list[Observation]:
     """Part ``i`` tracked backwards from a pose found after a loss.
 
@@ -652,6 +660,9 @@ def track_back(
             the lost frames before it.
         settings: Tracker knobs.
         T_cam_world: ``(4, 4)`` the table frame in the camera, when known.
+        skin_like: Whether the part is skin-coloured, as the forward track judged it at the
+            part's first pose. It is not judged here, where a hand may be on the part: None
+            keeps the colour test.
 
     Returns:
         One observation per frame after the first, newest first, up to the first frame
@@ -661,6 +672,7 @@ def track_back(
     if not frames:
         return []
     tracker = Tracker(scene, K, settings, T_cam_world=T_cam_world, parts=[i])
+    tracker.tracks[i].skin_like = bool(skin_like)
     if not tracker.start(i, T_cam_part, *frames[0]):
         return []
     out: list[Observation] = []

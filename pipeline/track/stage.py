@@ -50,6 +50,7 @@ MIN_HAND_FRAMES = 0.05  # a hand seen in fewer frames than this fraction counts 
 STATIC_DEG = 2.0
 STATIC_FRAC = 0.03
 JOINT_FIT_FRAC = 0.08  # a joint whose misfit is under this fraction of the child's size drives it
+DOUBTFUL_SHARE = 0.25  # a part under the confidence threshold in more frames than this is warned of
 
 
 class TrackWarning(UserWarning):
@@ -385,6 +386,12 @@ def run_track(
         valid[:, p.index] = final.valid | pinned
         for a, b in low_confidence_segments(conf[:, p.index], task.track.min_confidence):
             low.append({"part": p.name, "start": a, "stop": b})
+        doubtful = float(np.mean(conf[:, p.index] < task.track.min_confidence))
+        if doubtful > DOUBTFUL_SHARE:
+            messages.append(
+                f"part '{p.name}' is tracked with low confidence in {doubtful:.0%} of the frames; "
+                "review them in the app's Track tab ('Fix a frame', 'Mark bad frames')"
+            )
     T_world = cam.T_world_cam[None, None] @ T_cam
 
     if all(onset_and_stop(T_world[:, p.index], p.size) is None for p in scene.parts):

@@ -139,6 +139,22 @@ def test_rerun_honours_fixes_and_bad_ranges_from_the_cache(toy: Workspace, tmp_p
         run_track(ws)
 
 
+def test_a_part_mostly_of_low_confidence_is_warned_of(toy: Workspace, tmp_path: Path) -> None:
+    ws = _copy(toy, tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrackWarning)
+        run_track(ws)  # the raw cache
+    task = ws.load()
+    task.track.bad = [BadRange(part="toy", frames=FrameRange(start=20, stop=70))]
+    ws.save(task)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        result = run_track(ws)
+    doubt = [str(w.message) for w in seen if "low confidence" in str(w.message)]
+    assert len(doubt) == 1 and "'toy'" in doubt[0] and "Track tab" in doubt[0]
+    assert doubt[0] in result.warnings
+
+
 def _still_video(src: Path, dst: Path, frames: int) -> None:
     """``src``'s first frame repeated ``frames`` times: a demo in which nothing moves."""
     with av.open(str(src)) as c:
@@ -258,3 +274,35 @@ def test_a_part_tracked_back_from_a_later_pose_agrees_with_the_forward_track(
     fwd = np.stack(fwd_poses[-2::-1])
     assert np.median(_rot_err(est, fwd)) < 1.0
     assert np.median(np.linalg.norm(est[:, :3, 3] - fwd[:, :3, 3], axis=1)) < 0.005
+
+
+def test_a_skin_coloured_part_keeps_its_corners(toy: Workspace) -> None:
+    """The colour test that keeps flow corners off the hand is skipped for a part that is
+    itself skin-coloured; the judgement is made once and kept."""
+    import cv2
+
+    from pipeline.track._assets import demo_intrinsics, load_scene
+    from pipeline.track.follow import SKIN_HI, SKIN_LO, Tracker
+    from pipeline.track.video import iter_frames, probe_video
+
+    scene = load_scene(toy.assets_dir)
+    info = probe_video(toy.demo_path(toy.load()))
+    K = demo_intrinsics(scene, info.width, info.height, None)
+    part = scene.parts[0].index
+    bgr = next(iter(iter_frames(info)))
+    gray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    first = Tracker(scene, K)
+    T = first.step(gray, bgr)[part].T_cam_part
+    assert T is not None and first.tracks[part].skin_like is False  # the toy is not
+    # The same frame with every pixel skin-coloured (the corners come from the grey image).
+    skin = ((SKIN_LO.astype(int) + SKIN_HI) // 2).astype(np.uint8)
+    tint = np.asarray(cv2.cvtColor(np.full_like(bgr, skin), cv2.COLOR_YCrCb2BGR), np.uint8)
+    counts = {}
+    for judged in (None, False):
+        tracker = Tracker(scene, K)
+        tracker.tracks[part].skin_like = judged
+        assert tracker.start(part, T, gray, tint) or judged is False
+        counts[judged] = len(tracker.tracks[part].points)
+        assert tracker.tracks[part].skin_like is (judged is None)
+    # Both anchor the scan's matched features; only the first adds its outline's corners.
+    assert counts[None] >= counts[False] + 30
