@@ -107,6 +107,16 @@ def _texel_surface(uv: F64, faces: I64, size: int) -> tuple[I64, I64, F64]:
     return texel, prim[ok], bary[ok]
 
 
+def pixels(view: View, points: F64) -> tuple[F64, F64, F64]:
+    """Where world ``points (N, 3)`` land in ``view``: ``(u, v, depth)``, each ``(N,)``."""
+    R, t = view.T_cam_world[:3, :3], view.T_cam_world[:3, 3]
+    pc = points @ R.T + t
+    z = pc[:, 2]
+    u = view.K[0, 0] * pc[:, 0] / np.maximum(z, 1e-9) + view.K[0, 2]
+    v = view.K[1, 1] * pc[:, 1] / np.maximum(z, 1e-9) + view.K[1, 2]
+    return u, v, z
+
+
 def observe(
     view: View, points: F64, normals: F64, occluders: o3d.t.geometry.RaycastingScene
 ) -> tuple[I64, F64, F64]:
@@ -121,10 +131,7 @@ def observe(
     to_cam = centre - points
     dist = np.linalg.norm(to_cam, axis=1)
     cos = np.abs(np.sum(normals * to_cam, axis=1)) / np.maximum(dist, 1e-12)
-    pc = points @ R.T + t
-    z = pc[:, 2]
-    u = view.K[0, 0] * pc[:, 0] / np.maximum(z, 1e-9) + view.K[0, 2]
-    v = view.K[1, 1] * pc[:, 1] / np.maximum(z, 1e-9) + view.K[1, 2]
+    u, v, z = pixels(view, points)
     h, w = view.image.shape[:2]
     cand = np.flatnonzero((z > 0) & (cos > 0.15) & (u >= 0) & (u < w - 1) & (v >= 0) & (v < h - 1))
     if len(cand):

@@ -25,7 +25,7 @@ import open3d as o3d
 import scipy.sparse as sp
 import trimesh
 
-from .meshes import FACING_POWER, View, observe, sample
+from .meshes import FACING_POWER, View, observe, pixels, sample
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -95,13 +95,6 @@ def _tangents(n: F64) -> tuple[F64, F64]:
     return t1, np.cross(n, t1)
 
 
-def _project(view: View, p: F64) -> tuple[F64, F64]:
-    R, t = view.T_cam_world[:3, :3], view.T_cam_world[:3, 3]
-    pc = p @ R.T + t
-    z = np.maximum(pc[:, 2], 1e-9)
-    return view.K[0, 0] * pc[:, 0] / z + view.K[0, 2], view.K[1, 1] * pc[:, 1] / z + view.K[1, 2]
-
-
 def _costs(
     v: F64, n: F64, views: list[View], occluders: o3d.t.geometry.RaycastingScene, offsets: F64
 ) -> tuple[F64, npt.NDArray[np.int64]]:
@@ -109,6 +102,7 @@ def _costs(
     t1, t2 = _tangents(n)
     patch = [np.zeros_like(v), PATCH_M * t1, -PATCH_M * t1, PATCH_M * t2, -PATCH_M * t2]
     visible = [observe(view, v, n, occluders) for view in views]
+    weights = [cos**FACING_POWER for _, _, cos in visible]
     seen_by = np.zeros(len(v), np.int64)
     for idx, _, _ in visible:
         seen_by[idx] += 1
@@ -118,10 +112,9 @@ def _costs(
             s1 = np.zeros((len(v), 3))
             s2 = np.zeros(len(v))
             wsum = np.zeros(len(v))
-            for view, (idx, _, cos) in zip(views, visible, strict=True):
-                u, w = _project(view, v[idx] + o * n[idx] + dp[idx])
+            for view, (idx, _, _), wt in zip(views, visible, weights, strict=True):
+                u, w, _ = pixels(view, v[idx] + o * n[idx] + dp[idx])
                 c = sample(view.image, u, w)
-                wt = cos**FACING_POWER
                 s1[idx] += wt[:, None] * c
                 s2[idx] += wt * (c**2).sum(axis=1)
                 wsum[idx] += wt
