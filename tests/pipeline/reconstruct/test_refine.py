@@ -8,22 +8,17 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
+from pipeline.geometry.poses import as_matrix
 from pipeline.reconstruct.meshes import View
 from pipeline.reconstruct.refine import refine_surface, search_range
+from pipeline.render.scene import look_at
 
 K = np.array([[400.0, 0.0, 160.0], [0.0, 400.0, 120.0], [0.0, 0.0, 1.0]])
 
 
-def _look_at(centre: np.ndarray) -> np.ndarray:
-    """``T_cam_world`` (OpenCV axes) of a camera at ``centre`` looking at the origin."""
-    z = -centre / np.linalg.norm(centre)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R_world_cam = np.c_[x, np.cross(z, x), z]
-    T = np.eye(4)
-    T[:3, :3] = R_world_cam.T
-    T[:3, 3] = -R_world_cam.T @ centre
-    return T
+def _looking_at_origin(centre: np.ndarray) -> np.ndarray:
+    """``T_cam_world`` of a camera at ``centre`` looking at the origin."""
+    return np.linalg.inv(as_matrix(look_at(centre, np.zeros(3))))
 
 
 def _photo(T_cam_world: np.ndarray) -> np.ndarray:
@@ -61,7 +56,7 @@ def _grid(z: float) -> tuple[np.ndarray, np.ndarray]:
 def test_a_surface_2_7mm_off_is_moved_back_to_the_painted_plane():
     views = []
     for a in np.radians(np.arange(0, 360, 45)):
-        T = _look_at(np.array([0.2 * np.cos(a), 0.2 * np.sin(a), 0.3]))
+        T = _looking_at_origin(np.array([0.2 * np.cos(a), 0.2 * np.sin(a), 0.3]))
         views.append(View(_photo(T), K, T))
     v, f = _grid(0.0027)  # between the first pass's 0.5 mm steps
     occluders = o3d.t.geometry.RaycastingScene()
@@ -77,7 +72,7 @@ def test_a_surface_2_7mm_off_is_moved_back_to_the_painted_plane():
 
 
 def test_too_few_photos_leave_the_surface_alone():
-    T = _look_at(np.array([0.0, 0.2, 0.3]))
+    T = _looking_at_origin(np.array([0.0, 0.2, 0.3]))
     v, f = _grid(0.003)
     occluders = o3d.t.geometry.RaycastingScene()
     occluders.add_triangles(

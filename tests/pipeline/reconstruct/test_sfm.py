@@ -4,23 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry.poses import as_matrix
 from pipeline.reconstruct.sfm import mirrored_runs
+from pipeline.render.scene import look_at
 
 
 def _orbit(azimuths_deg, radius=0.5, height=0.3) -> np.ndarray:
     """World-to-camera poses (OpenCV) on a circle, each looking at the origin."""
-    out = []
-    for a in np.radians(azimuths_deg):
-        c = np.array([radius * np.cos(a), radius * np.sin(a), height])
-        z = -c / np.linalg.norm(c)
-        x = np.cross(z, [0.0, 0.0, 1.0])
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        R = np.stack([x, y, z])  # rows: camera axes in the world
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, -R @ c
-        out.append(T)
-    return np.stack(out)
+    return np.stack(
+        [
+            np.linalg.inv(
+                as_matrix(look_at([radius * np.cos(a), radius * np.sin(a), height], [0, 0, 0]))
+            )
+            for a in np.radians(azimuths_deg)
+        ]
+    )
 
 
 def test_two_photos_placed_on_the_far_side_are_found():
