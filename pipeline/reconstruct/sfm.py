@@ -244,15 +244,14 @@ def run_sfm(scan: ScanImages, work: Path, *, cancel: threading.Event | None = No
         )
     rec = max(models.values(), key=lambda r: r.num_reg_images())
     by_name = {im.name: im for im in rec.images.values() if im.has_pose}
-    posed = np.full((n, 4, 4), np.nan)
+    T = np.full((n, 4, 4), np.nan)
     for i, name in enumerate(scan.names):
         if name in by_name:
-            posed[i] = np.eye(4)
-            posed[i, :3] = by_name[name].cam_from_world().matrix()
-    flipped = mirrored_runs(posed)
+            T[i] = np.eye(4)
+            T[i, :3] = by_name[name].cam_from_world().matrix()
+    flipped = mirrored_runs(T)
     mirrored = tuple(scan.names[i] for i in flipped)
     left_out = {by_name.pop(name).image_id for name in mirrored}
-    T = posed
     T[flipped] = np.nan
     missing = [name for name in scan.names if name not in by_name]
     if len(by_name) < n / 2:
