@@ -112,6 +112,9 @@ def evaluate(ws: Workspace) -> dict:
     cams = json.loads((ws.assets_dir / "cameras.json").read_text())
     parts = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
     tr = np.load(ws.track_dir / "track.npz")
+    # A frame has a pose when the part was measured in it or it was posed from the hand
+    # carrying it (``carried``, absent in tracks written before it existed).
+    posed = tr["valid"] | (tr["carried"] if "carried" in tr.files else False)
     events = json.loads((ws.track_dir / "events.json").read_text())
     report = json.loads((ws.track_dir / "report.json").read_text())
 
@@ -173,13 +176,15 @@ def evaluate(ws: Workspace) -> dict:
             "rot_median": float(np.median(rot)),
             "rot_p95": float(np.percentile(rot, 95)),
             "trans_median_pct": 100 * float(np.median(trans)),
-            "no_pose_pct": 100 * float(1 - tr["valid"][:F, k].mean()),
+            "no_pose_pct": 100 * float(1 - posed[:F, k].mean()),
+            "unseen_pct": 100 * float(1 - tr["valid"][:F, k].mean()),
         }
     rot_c, trans_c = np.concatenate(rot_all), np.concatenate(trans_all)
     out["rot_median"] = float(np.median(rot_c))
     out["rot_p95"] = float(np.percentile(rot_c, 95))
     out["trans_median_pct"] = 100 * float(np.median(trans_c))
-    out["no_pose_pct"] = 100 * float(1 - tr["valid"].mean())
+    out["no_pose_pct"] = 100 * float(1 - posed.mean())
+    out["unseen_pct"] = 100 * float(1 - tr["valid"].mean())
     hands = {h["hand"]: h for h in events["hands"]}
     out["grasp"] = {}
     for hand, part in scene["grasped"].items():
@@ -276,7 +281,13 @@ def main() -> int:
         )
         for part, v in res["parts"].items():
             print(
-                f"    {part:14s} rot med {v['rot_median']:.2f} p95 {v['rot_p95']:.2f} | trans med {v['trans_median_pct']:.2f}% | no pose {v['no_pose_pct']:.1f}%"
+                f"    {part:14s} rot med {v['rot_median']:.2f} p95 {v['rot_p95']:.2f} | trans med {v['trans_median_pct']:.2f}% | "
+                f"no pose {v['no_pose_pct']:.1f}%"
+                + (
+                    f" (part unseen {v['unseen_pct']:.1f}%, the rest posed from the hand)"
+                    if v["unseen_pct"] > v["no_pose_pct"]
+                    else ""
+                )
             )
     if not results:
         print(f"\ntrack benchmark: every task failed ({', '.join(failed)})")
@@ -286,6 +297,7 @@ def main() -> int:
     rp = max(v["rot_p95"] for v in per_part)
     tm = max(v["trans_median_pct"] for v in per_part)
     npct = max(v["no_pose_pct"] for v in per_part)
+    unseen = max(v["unseen_pct"] for v in per_part)
     parts_ok = all(v["part_ok"] for r in results.values() for v in r["grasp"].values())
     gerr = max((v["grasp_err"] or 0) for r in results.values() for v in r["grasp"].values())
     jerr = [v["axis_err_deg"] for r in results.values() for v in r["joints"].values()]
@@ -299,6 +311,9 @@ def main() -> int:
     print(f"  rotation error p95     {rp:6.2f} deg   (target <= 3)")
     print(f"  translation median     {tm:6.2f} %     (target <= 2% of object size)")
     print(f"  frames without a pose  {npct:6.2f} %     (target < 2)")
+    print(
+        f"  frames the part unseen {unseen:6.2f} %     (posed from the carrying hand or gap-filled)"
+    )
     print(f"  grasped part right     {parts_ok!s:>6}       (target: every task, both hands)")
     print(f"  grasp frame error      {gerr:6d} frames (target <= 3)")
     print(

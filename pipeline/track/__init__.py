@@ -2,6 +2,7 @@
 
 from .articulation import Joint, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
+from .carry import CarrySpan, carry
 from .follow import Observation, Tracker, TrackerSettings
 from .hands import GraspEvent, HandDetection, HandDetector, nearest_part, onset_and_stop
 from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
@@ -12,6 +13,7 @@ from .video import VideoInfo, iter_frames, probe_video
 
 __all__ = [
     "CameraEstimate",
+    "CarrySpan",
     "Features",
     "GraspEvent",
     "HandDetection",
@@ -29,6 +31,7 @@ __all__ = [
     "Tracker",
     "TrackerSettings",
     "VideoInfo",
+    "carry",
     "confidence",
     "constrain",
     "detect_features",

@@ -149,8 +149,17 @@ def assign_hands(
     return kp, met, score
 
 
-def _metric_depth(xy: F64, metric: F64, K: F64) -> F64 | None:
-    """Camera-frame keypoints ``(21, 3)`` by PnP of MediaPipe's metric landmarks, or None."""
+def metric_points(xy: F64, metric: F64, K: F64) -> F64 | None:
+    """Camera-frame ``(21, 3)`` keypoints by PnP of MediaPipe's metric landmarks, or None.
+
+    The points are at MediaPipe's idea of the hand's size, so their depth is right only up
+    to the ratio of the real hand's size to it.
+
+    Args:
+        xy: ``(21, 2)`` keypoints in pixels.
+        metric: ``(21, 3)`` MediaPipe world landmarks, metres, hand-centred.
+        K: ``(3, 3)`` intrinsics.
+    """
     if not np.all(np.isfinite(metric)) or not np.all(np.isfinite(xy)):
         return None
     try:
@@ -187,7 +196,7 @@ def lift_hands(
             if not np.all(np.isfinite(xy)):
                 continue
             rays = np.c_[xy, np.ones(21)] @ Kinv.T  # z = 1
-            pnp = _metric_depth(xy, metric[f, h], K)
+            pnp = metric_points(xy, metric[f, h], K)
             z_tip = surface_depth[f, h]
             if np.isfinite(z_tip):
                 rel = (

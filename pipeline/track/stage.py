@@ -29,6 +29,7 @@ from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._raw import RawTrack, raw_key, raw_pass
 from .articulation import Joint, box_axes, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
+from .carry import carry
 from .follow import TrackerSettings
 from .hands import (
     INDEX_TIP,
@@ -51,6 +52,9 @@ STATIC_DEG = 2.0
 STATIC_FRAC = 0.03
 JOINT_FIT_FRAC = 0.08  # a joint whose misfit is under this fraction of the child's size drives it
 DOUBTFUL_SHARE = 0.25  # a part under the confidence threshold in more frames than this is warned of
+CARRIED_CONFIDENCE = (
+    0.45  # a pose from the carrying hand: above a gap fill, below the default threshold
+)
 
 
 class TrackWarning(UserWarning):
@@ -105,6 +109,17 @@ def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]
         except (ValueError, OSError):
             out.append(None)
     return out
+
+
+def _tip_depth(
+    kp2d: F64, T_cam: F64, meshes: list[tuple[F64, npt.NDArray[np.int64]] | None], K: F64
+) -> F64:
+    """``(F, H)`` depth of the part surface under each hand's thumb and index tips (NaN: none)."""
+    F, H = kp2d.shape[:2]
+    if not kp2d.size:
+        return np.full((F, H), np.nan)
+    tips_px = np.nanmean(kp2d[:, :, [THUMB_TIP, INDEX_TIP]], axis=2)
+    return surface_depth(tips_px.reshape(-1, 2), T_cam, meshes, K).reshape(F, H)
 
 
 def _weights(raw: RawTrack, p: int) -> F64:
@@ -325,6 +340,18 @@ def run_track(
             T_cam[:, i] = T_cam_world @ scene.parts[i].T_world_part_scan
             T_rigid[:, i] = np.nan
 
+    # 2a. A part lost under the hand that carries it follows the hand's motion.
+    hand_names = _hand_names(task)
+    kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
+    carried = np.zeros((F, len(scene.parts)), bool)
+    for p, s in zip(scene.parts, smoothed, strict=True):
+        if p.index not in tracked or p.index in unfound:
+            continue
+        T_p, found = carry(T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index)
+        T_cam[:, p.index] = T_rigid[:, p.index] = T_p
+        for span in found:
+            carried[span.start : span.stop, p.index] = True
+
     # 2b. Pieces the demo moves on their own.
     still = [i for i in sorted(tracked) if _is_static(T_rigid[:, i], scene.parts[i].size)]
     pieces = find_moving_pieces(
@@ -383,6 +410,9 @@ def run_track(
         conf[:, p.index] = confidence(
             final, raw.inliers[:, p.index], raw.error_px[:, p.index], p.size, pinned
         )
+        conf[:, p.index] = np.where(
+            carried[:, p.index] & ~final.valid, CARRIED_CONFIDENCE, conf[:, p.index]
+        )
         valid[:, p.index] = final.valid | pinned
         for a, b in low_confidence_segments(conf[:, p.index], task.track.min_confidence):
             low.append({"part": p.name, "start": a, "stop": b})
@@ -409,17 +439,8 @@ def run_track(
         )
 
     # 5. Hands: keypoints, 3D, grasped part and grasp/release frames.
-    hand_names = _hand_names(task)
-    kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
-    tips_px = (
-        np.nanmean(kp2d[:, :, [THUMB_TIP, INDEX_TIP]], axis=2)
-        if kp2d.size
-        else np.zeros((F, len(hand_names), 2))
-    )
     with np.errstate(all="ignore"):
-        z = surface_depth(tips_px.reshape(-1, 2), T_cam, _meshes(scene), K).reshape(
-            F, len(hand_names)
-        )
+        z = _tip_depth(kp2d, T_cam, _meshes(scene), K)
     kp3d_cam = lift_hands(kp2d, metric, K, z)
     kp3d = np.einsum("ij,fhkj->fhki", cam.T_world_cam[:3, :3], kp3d_cam) + cam.T_world_cam[:3, 3]
     centroids = T_world[:, :, :3, 3]
@@ -512,6 +533,7 @@ def run_track(
             "T_cam_part": from_matrix(T_cam),
             "confidence": conf,
             "valid": valid,
+            "carried": carried & ~valid,
         },
         {
             "hand_names": np.array(hand_names),

@@ -1,0 +1,188 @@
+"""Poses of a hand-held part from the hand that carries it.
+
+A grasped part is often hidden by the hand that carries it (a mug held by its
+handle, a toy in a closed fist) while the hand itself stays in view. Across
+such a loss the part is still until the hand picks it up, moves with the hand,
+and is still again once put down. Its image then follows the palm's 2D
+keypoints, whose MediaPipe estimates are steady, rather than MediaPipe's 3D
+hand, whose depth and rotation are not (measured on the examples: tens of
+degrees and centimetres of drift over a carry). Depth and rotation go from
+the part's pose before the loss to the one after it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.signal import savgol_filter
+from scipy.spatial.transform import Rotation, Slerp
+
+from .hands import INDEX_TIP, THUMB_TIP
+
+F64 = npt.NDArray[np.float64]
+B = npt.NDArray[np.bool_]
+
+PALM = (0, 1, 5, 9, 13, 17)  # wrist, thumb CMC and the four MCPs: rigid while the fingers close
+TIPS = (THUMB_TIP, INDEX_TIP)
+MIN_GAP = 5  # frames; shorter losses are the smoother's
+MIN_SEEN = 0.6  # share of a loss's frames the hand must be seen in
+END_REACH = 3  # frames from a loss's end within which the hand must be seen on the part
+NEAR = 1.5  # fingertips within this many part radii (in the image) of the part's centre
+MOVED_DEG = 5.0  # a loss the part crosses with less rotation and ...
+MOVED_FRAC = 0.1  # ... less travel (share of its size) than this was no carry
+PAUSE_FRAMES = 2.0  # px of displacement misfit one px/frame of palm speed at pick or drop costs
+MISS_SHARE = 0.25  # the palm's displacement may miss the part's by this share of it (+5 px) ...
+PAUSE_SHARE = 0.05  # ... and the palm may move this share of it a frame at the pick and the drop
+SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
+
+
+@dataclass(frozen=True)
+class CarrySpan:
+    """Frames ``[start, stop)`` of one part posed from one hand.
+
+    Attributes:
+        part: Part index.
+        hand: Hand index (into the hands' arrays).
+        start: First carried frame (the part was last seen at ``start - 1``).
+        stop: One past the last carried frame (the part is seen again at ``stop``).
+    """
+
+    part: int
+    hand: int
+    start: int
+    stop: int
+
+
+def _runs(mask: B) -> list[tuple[int, int]]:
+    """``[start, stop)`` runs of True."""
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return list(
+        zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
+    )
+
+
+def _on_part(tips_xy: F64, T_cam_part: F64, size: float, K: F64) -> bool:
+    """Whether the fingertips' pixel lies on the part's image (a disc of the part's radius)."""
+    c = T_cam_part[:3, 3]
+    if not np.all(np.isfinite(tips_xy)) or c[2] <= 0:
+        return False
+    uv = (K @ c)[:2] / c[2]
+    radius = K[0, 0] * 0.5 * size / c[2]
+    return bool(np.linalg.norm(tips_xy.mean(0) - uv) <= NEAR * radius + 5.0)
+
+
+def _hand_at_end(
+    end: int, step: int, limit: int, seen: B, kp2d: F64, T: F64, size: float, K: F64
+) -> int | None:
+    """The frame within END_REACH of ``end`` (going ``step`` into the loss) where the hand is on the part."""
+    for j in range(END_REACH + 1):
+        f = end + step * j
+        if not 0 <= f < limit or not seen[f]:
+            continue
+        if _on_part(kp2d[f, list(TIPS)], T[end], size, K):
+            return f
+    return None
+
+
+def _moved(T_a: F64, T_b: F64, size: float) -> bool:
+    """Whether a part was moved across a loss (a still part under a passing hand was not)."""
+    ang = np.degrees(Rotation.from_matrix(T_b[:3, :3] @ T_a[:3, :3].T).magnitude())
+    return bool(ang > MOVED_DEG or np.linalg.norm(T_b[:3, 3] - T_a[:3, 3]) > MOVED_FRAC * size)
+
+
+def _smooth(x: F64) -> F64:
+    """``(n, k)`` samples through a centred quadratic filter (jitter off, motion kept)."""
+    n = len(x)
+    w = min(SMOOTH_FRAMES, n if n % 2 else n - 1)
+    return np.asarray(savgol_filter(x, w, 2, axis=0), dtype=np.float64) if w >= 3 else x
+
+
+def carry(
+    T_cam_part: F64, valid: B, size: float, kp2d: F64, K: F64, part: int = 0
+) -> tuple[F64, list[CarrySpan]]:
+    """Fill the losses of one part that a hand on it spans with the hand's motion.
+
+    A loss is carried when it is at least ``MIN_GAP`` frames long, the part is seen on both
+    sides of it and moved across it, one hand is seen in most of its frames with its
+    fingertips on the part at both ends, and the hand's motion explains the part's (see
+    :func:`_carry_one`). Other losses keep the gap fill of :mod:`.smooth`.
+
+    Args:
+        T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).
+        valid: ``(F,)`` frames backed by a measurement of the part.
+        size: The part's size (bounding-box diagonal), metres.
+        kp2d: ``(F, H, 21, 2)`` hand keypoints in pixels (MediaPipe order), NaN where unseen.
+        K: ``(3, 3)`` intrinsics.
+        part: The part's index, recorded in the spans.
+
+    Returns:
+        ``(F, 4, 4)`` the track with the carried losses replaced, and the spans carried.
+    """
+    F, H = kp2d.shape[:2]
+    out = np.array(T_cam_part, copy=True)
+    spans: list[CarrySpan] = []
+    seen = np.all(np.isfinite(kp2d), axis=(2, 3))  # (F, H)
+    for a, b in _runs(~valid):
+        if a == 0 or b == F or b - a < MIN_GAP or not _moved(out[a - 1], out[b], size):
+            continue
+        best: tuple[int, int] | None = None  # (hand, the frame it is first seen on the part)
+        for h in range(H):
+            if seen[a:b, h].mean() < MIN_SEEN:
+                continue
+            fa = _hand_at_end(a - 1, 1, F, seen[:, h], kp2d[:, h], out, size, K)
+            fb = _hand_at_end(b, -1, F, seen[:, h], kp2d[:, h], out, size, K)
+            if fa is not None and fb is not None and (best is None or fa < best[1]):
+                best = (h, fa)
+        if best is None:
+            continue
+        h = best[0]
+        poses = _carry_one(out, a - 1, b, seen[:, h], kp2d[:, h], K)
+        if poses is not None:
+            out[a:b] = poses
+            spans.append(CarrySpan(part, h, a, b))
+    return out, spans
+
+
+def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 | None:
+    """Poses for frames ``last + 1 .. nxt - 1``: still, then carried by the hand, then still.
+
+    ``last`` and ``nxt`` are the frames the part is seen in either side of the loss. The
+    hand picks the part up at frame ``g`` and puts it down at ``r``: the pair whose palm
+    displacement in the image best matches the part's, at frames the palm is slow (a hand
+    pauses to close and to open). In between, the part's image keeps its offset from the
+    palm's centroid (what is left at ``r`` spread over the carry); its depth and rotation
+    go from those at ``last`` to those at ``nxt`` as the palm covers its path. None when
+    the hand's motion does not explain the part's (no pick and drop at pauses that match
+    its displacement): the gap fill stands.
+    """
+    frames = np.arange(last, nxt + 1)
+    n = len(frames)
+    idx = frames[seen[last : nxt + 1]]
+    palm = np.nanmean(kp2d[idx][:, list(PALM)], axis=1)  # (m, 2) px
+    clamp = np.clip(frames, idx[0], idx[-1])
+    P = _smooth(np.stack([np.interp(clamp, idx, palm[:, k]) for k in range(2)], axis=1))
+    c = T[[last, nxt], :3, 3]
+    uv = (c @ K.T)[:, :2] / c[:, 2:3]
+    d = uv[1] - uv[0]
+    speed = np.linalg.norm(np.gradient(P, axis=0), axis=1)  # px a frame
+    miss = np.linalg.norm(P[None, :] - P[:, None] - d, axis=2)  # [g, r]
+    cost = miss + PAUSE_FRAMES * (speed[:, None] + speed[None, :])
+    cost[np.tril_indices(n)] = np.inf  # g < r
+    g, r = (int(i) for i in np.unravel_index(int(np.argmin(cost)), cost.shape))
+    travel = float(np.linalg.norm(d))
+    if miss[g, r] > MISS_SHARE * travel + 5.0 or max(speed[g], speed[r]) > PAUSE_SHARE * travel:
+        return None
+    path = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    u = np.clip((path - path[g]) / max(path[r] - path[g], 1e-9), 0.0, 1.0)  # carry progress
+    s = np.clip((np.arange(n) - g) / max(r - g, 1), 0.0, 1.0)[:, None]
+    carried = uv[0] + (P - P[g]) + s * (d - (P[r] - P[g]))
+    k = np.arange(n)[:, None]
+    uv_part = np.where(k < g, uv[0], np.where(k > r, uv[1], carried))
+    z = (1 - u) * c[0, 2] + u * c[1, 2]
+    rays = np.c_[uv_part, np.ones(n)] @ np.linalg.inv(K).T  # z = 1
+    out = np.repeat(np.eye(4)[None], n, axis=0)
+    out[:, :3, :3] = Slerp([0.0, 1.0], Rotation.from_matrix(T[[last, nxt], :3, :3]))(u).as_matrix()
+    out[:, :3, 3] = rays * z[:, None]
+    return out[1:-1]

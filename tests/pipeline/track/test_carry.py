@@ -1,0 +1,117 @@
+"""A part lost under the hand that carries it follows the hand's palm."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.track.carry import PALM, CarrySpan, carry
+
+K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+Z = 0.6  # metres: the part's depth, kept constant so only the image path is tested
+F, LOST, FOUND = 60, 15, 45  # frames LOST .. FOUND - 1 are lost
+PICK, DROP = 20, 40
+SIZE = 0.1
+OFFSET = np.array([-20.0, -30.0])  # palm centre minus the part centre, px, while carried
+
+
+def _ease(s: np.ndarray) -> np.ndarray:
+    s = np.clip(s, 0.0, 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def _part_uv() -> np.ndarray:
+    """``(F, 2)`` still, carried along an arc (lifted in the image) from PICK to DROP, still."""
+    s = _ease((np.arange(F) - PICK) / (DROP - PICK))
+    uv0, uv1 = np.array([300.0, 300.0]), np.array([420.0, 200.0])
+    uv = uv0 + s[:, None] * (uv1 - uv0)
+    uv[:, 1] -= 40.0 * np.sin(np.pi * s)
+    return uv
+
+
+def _poses(uv: np.ndarray) -> np.ndarray:
+    T = np.tile(np.eye(4), (len(uv), 1, 1))
+    T[:, :3, 3] = Z * (np.c_[uv, np.ones(len(uv))] @ np.linalg.inv(K).T)
+    return T
+
+
+def _hand(palm: np.ndarray, tips: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``(F, 1, 21, 2)`` keypoints: the palm's around ``palm``, the fingertips at ``tips``."""
+    kp = np.repeat(palm[:, None, :], 21, axis=1) + rng.normal(0.0, 0.5, (F, 21, 2))
+    pattern = np.array([[0, 25], [-12, 18], [-10, -5], [0, -8], [8, -6], [15, -2]], float)
+    kp[:, list(PALM)] += pattern[None]
+    kp[:, [4, 8]] = tips[:, None, :] + rng.normal(0.0, 0.5, (F, 2, 2))
+    return kp[:, None]
+
+
+def _pick_and_place(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Truth, the linear gap fill and the hand of a pick-and-place lost under the hand."""
+    uv = _part_uv()
+    palm = uv + OFFSET
+    approach = _ease((np.arange(F) - 5) / (PICK - 2 - 5))  # arrives, pauses, then picks
+    palm[:PICK] = (1 - approach[:PICK, None]) * np.array([150.0, 150.0]) + approach[:PICK, None] * (
+        uv[PICK] + OFFSET
+    )
+    leave = _ease((np.arange(F) - (DROP + 2)) / 13.0)  # pauses, then withdraws
+    palm[DROP:] = (1 - leave[DROP:, None]) * (uv[DROP] + OFFSET) + leave[DROP:, None] * np.array(
+        [550.0, 100.0]
+    )
+    tips = np.where((np.arange(F) < PICK)[:, None], palm - OFFSET, uv)
+    tips[DROP:] = palm[DROP:] - OFFSET
+    fill_uv = uv.copy()
+    s = (np.arange(LOST, FOUND) - (LOST - 1)) / (FOUND - LOST + 1)
+    fill_uv[LOST:FOUND] = (1 - s[:, None]) * uv[LOST - 1] + s[:, None] * uv[FOUND]
+    return _poses(uv), _poses(fill_uv), _hand(palm, tips, rng)
+
+
+def _uv(T: np.ndarray) -> np.ndarray:
+    c = T[:, :3, 3]
+    return (c @ K.T)[:, :2] / c[:, 2:3]
+
+
+def _valid() -> np.ndarray:
+    valid = np.ones(F, bool)
+    valid[LOST:FOUND] = False
+    return valid
+
+
+def test_a_carried_part_follows_the_palm_across_the_loss() -> None:
+    truth, fill, kp = _pick_and_place(np.random.default_rng(0))
+    out, spans = carry(fill, _valid(), SIZE, kp, K, part=3)
+    assert spans == [CarrySpan(part=3, hand=0, start=LOST, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - _uv(truth), axis=1)
+    err_fill = np.linalg.norm(_uv(fill) - _uv(truth), axis=1)
+    assert err[LOST:FOUND].max() < 4.0, err[LOST:FOUND].max()
+    assert err_fill[LOST:FOUND].max() > 25.0  # the arc the linear fill cuts across
+    # Still until the pick and after the drop, as the truth is.
+    assert np.allclose(out[LOST : PICK - 2, :3, 3], truth[LOST - 1, :3, 3], atol=1e-3)
+    # Measured frames are left alone.
+    assert np.array_equal(out[:LOST], fill[:LOST]) and np.array_equal(out[FOUND:], fill[FOUND:])
+
+
+def test_a_still_part_under_a_passing_hand_stays_still() -> None:
+    rng = np.random.default_rng(1)
+    uv = np.tile([300.0, 300.0], (F, 1))
+    T = _poses(uv)
+    palm = np.linspace([100.0, 280.0], [520.0, 280.0], F)  # sweeps across the part
+    out, spans = carry(T, _valid(), SIZE, _hand(palm, palm - OFFSET, rng), K)
+    assert spans == [] and np.array_equal(out, T)
+
+
+def test_a_hand_that_does_not_explain_the_motion_is_not_followed() -> None:
+    _, fill, kp = _pick_and_place(np.random.default_rng(2))
+    # The same hand, but its palm goes the other way during the loss.
+    kp_wrong = kp.copy()
+    mid = np.arange(LOST, FOUND)
+    centre = kp[LOST - 1, 0, list(PALM)].mean(0)
+    kp_wrong[mid, 0] = (
+        2 * centre - kp[mid, 0] + (kp[mid, 0] - kp[mid, 0].mean(1, keepdims=True)) * 2
+    )
+    out, spans = carry(fill, _valid(), SIZE, kp_wrong, K)
+    assert spans == [] and np.array_equal(out, fill)
+
+
+def test_no_hand_in_the_loss_means_no_carry() -> None:
+    _, fill, kp = _pick_and_place(np.random.default_rng(3))
+    kp[LOST:FOUND] = np.nan
+    out, spans = carry(fill, _valid(), SIZE, kp, K)
+    assert spans == [] and np.array_equal(out, fill)
