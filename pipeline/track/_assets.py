@@ -35,6 +35,7 @@ class PartModel:
         points: ``(M, 3)`` feature points in the part frame, metres.
         descriptors: ``(M, 128)`` SIFT descriptors of ``points``.
         mesh_path: The closed grasp mesh (part frame; else the render mesh), or None.
+        render_path: The textured render mesh (part frame), or None.
     """
 
     index: int
@@ -46,6 +47,7 @@ class PartModel:
     points: F32
     descriptors: F32
     mesh_path: Path | None
+    render_path: Path | None = None
 
     @property
     def size(self) -> float:
@@ -119,6 +121,7 @@ def load_scene(assets: Path) -> SceneModel:
         # open render surface would anchor points on the far wall where the near one is missing.
         mesh = p.get("grasp_mesh") or p.get("render_mesh")
         mesh_path = (assets / mesh) if mesh else None
+        render = assets / str(p.get("render_mesh", ""))
         parent = p.get("parent")
         parts.append(
             PartModel(
@@ -131,6 +134,7 @@ def load_scene(assets: Path) -> SceneModel:
                 points=pts.astype(np.float32),
                 descriptors=desc[sel],
                 mesh_path=mesh_path if mesh_path is not None and mesh_path.is_file() else None,
+                render_path=render if p.get("render_mesh") and render.is_file() else None,
             )
         )
     if all(len(p.points) == 0 for p in parts):

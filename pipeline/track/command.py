@@ -49,7 +49,13 @@ def run(args: argparse.Namespace) -> int:
     speed = "from cache" if result.cached else f"{result.fps:.1f} fps"
     print(
         f"tracked {len(result.parts)} part(s) over {result.frames} frames in {result.seconds:.1f} s ({speed}); "
-        f"camera from {result.camera_source}; at most {worst:.1%} frames without a pose; "
+        f"camera from {result.camera_source}; at most {worst:.1%} frames without a pose"
+        + (
+            f" ({max(result.carried.values()):.0%} posed from the carrying hand)"
+            if any(result.carried.values())
+            else ""
+        )
+        + "; "
         f"{result.low_confidence} low-confidence segment(s); hands: "
         + (", ".join(f"{h} ({s})" for h, s in result.hand_source.items()) or "none")
     )

@@ -15,7 +15,7 @@ import tempfile
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +27,7 @@ from ..progress import ProgressFn, report
 from ..task import Task, Workspace, inputs_digest, read_manifest, require_upstream, write_manifest
 from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._raw import RawTrack, raw_key, raw_pass
+from .appearance import drifted, hand_mask, load_texture, texture_score
 from .articulation import Joint, box_axes, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
 from .carry import carry
@@ -43,9 +44,10 @@ from .hands import (
 )
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
 from .smooth import SmoothedTrack, confidence, low_confidence_segments, smooth_track
-from .video import probe_video
+from .video import VideoInfo, iter_frames, probe_video
 
 F64 = npt.NDArray[np.float64]
+B = npt.NDArray[np.bool_]
 STAGE = "track"
 MIN_HAND_FRAMES = 0.05  # a hand seen in fewer frames than this fraction counts as never seen
 STATIC_DEG = 2.0
@@ -70,7 +72,9 @@ class TrackResult:
         parts: Part names, in track order.
         seconds: Wall time of the run.
         fps: Frames per second of the raw pass (0 when it came from the cache).
-        missing: Per part, the fraction of frames without a measured pose.
+        missing: Per part, the fraction of frames without a pose (neither measured nor
+            carried by the hand).
+        carried: Per part, the fraction of frames posed from the hand carrying it.
         mean_confidence: Per part, the mean confidence.
         camera_source: Where ``T_world_cam`` came from (``table``, ``static_parts``, ``first_frame``).
         hand_source: ``hands`` (MediaPipe) or ``motion`` (fallback) per hand.
@@ -93,6 +97,7 @@ class TrackResult:
     warnings: tuple[str, ...]
     cached: bool
     moving_pieces: tuple[MovingPiece, ...] = ()
+    carried: dict[str, float] = field(default_factory=dict)
 
 
 def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]:
@@ -111,6 +116,35 @@ def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]
     return out
 
 
+def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64) -> dict[int, B]:
+    """Per free part, ``(F,)`` measured frames whose pose fails the render-and-compare check.
+
+    A part on a parent is left out: moving out of its parent (a drawer opening) it shows
+    surfaces the scan never saw, whose texture is no reference, and its joint holds it.
+    """
+    textures = {
+        p.index: load_texture(p.render_path)
+        for p in scene.parts
+        if p.render_path is not None and p.parent is None
+    }
+    textures = {i: t for i, t in textures.items() if t is not None}
+    if not textures:
+        return {}
+    F = raw.frames
+    scores = {i: np.full(F, np.nan) for i in textures}
+    for f, bgr in enumerate(iter_frames(info)):
+        if f >= F:
+            break
+        todo = [i for i in textures if raw.measured[f, i]]
+        if not todo:
+            continue
+        hand = hand_mask((bgr.shape[0], bgr.shape[1]), kp2d[f]) if kp2d.size else None
+        for i in todo:
+            scores[i][f] = texture_score(bgr, raw.T_cam_part[f, i], textures[i], K, hand)[0]
+    out = {i: drifted(s) for i, s in scores.items()}
+    return {i: m for i, m in out.items() if m.any()}
+
+
 def _tip_depth(
     kp2d: F64, T_cam: F64, meshes: list[tuple[F64, npt.NDArray[np.int64]] | None], K: F64
 ) -> F64:
@@ -118,7 +152,9 @@ def _tip_depth(
     F, H = kp2d.shape[:2]
     if not kp2d.size:
         return np.full((F, H), np.nan)
-    tips_px = np.nanmean(kp2d[:, :, [THUMB_TIP, INDEX_TIP]], axis=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a hand unseen in a frame: NaN
+        tips_px = np.nanmean(kp2d[:, :, [THUMB_TIP, INDEX_TIP]], axis=2)
     return surface_depth(tips_px.reshape(-1, 2), T_cam, meshes, K).reshape(F, H)
 
 
@@ -296,8 +332,12 @@ def run_track(
         )
     report(progress, STAGE, F, F, "smoothing")
 
-    # 2. Temporal processing in the camera frame, the camera in the world, user edits.
-    smoothed = _smooth_all(raw, scene.parts, {}, {})
+    # 2. Temporal processing in the camera frame, the camera in the world, user edits;
+    # poses whose texture does not match the frame (drifted onto the hand) are dropped.
+    hand_names = _hand_names(task)
+    kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
+    drift = _drift(info, scene, raw, K, kp2d)
+    smoothed = _smooth_all(raw, scene.parts, {}, drift)
     T_cam = np.stack([s.T for s in smoothed], axis=1)
     weight = raw.inliers.mean(axis=0)
     static = {
@@ -321,6 +361,8 @@ def run_track(
     T_cam_world = np.asarray(np.linalg.inv(cam.T_world_cam), dtype=np.float64)
     pins, bad = _user_edits(task, scene, F, T_cam_world)
     if pins or bad:
+        for i, m in drift.items():
+            bad[i] = bad[i] | m if i in bad else m
         smoothed = _smooth_all(raw, scene.parts, pins, bad)
         T_cam = np.stack([s.T for s in smoothed], axis=1)
     # A part never found rides on its parent as in the scan (a piece the cut split off a
@@ -341,8 +383,6 @@ def run_track(
             T_rigid[:, i] = np.nan
 
     # 2a. A part lost under the hand that carries it follows the hand's motion.
-    hand_names = _hand_names(task)
-    kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
     carried = np.zeros((F, len(scene.parts)), bool)
     for p, s in zip(scene.parts, smoothed, strict=True):
         if p.index not in tracked or p.index in unfound:
@@ -477,7 +517,11 @@ def run_track(
         warnings.warn(m, TrackWarning, stacklevel=2)
 
     # 6. Write track/ into a temp folder next to it, swap it in, manifest last.
-    missing = {p.name: float(1.0 - valid[:, p.index].mean()) for p in scene.parts}
+    carried &= ~valid
+    missing = {
+        p.name: float(np.mean(~valid[:, p.index] & ~carried[:, p.index])) for p in scene.parts
+    }
+    carried_share = {p.name: float(carried[:, p.index].mean()) for p in scene.parts}
     mean_conf = {p.name: float(conf[:, p.index].mean()) for p in scene.parts}
     fps = F / raw.seconds if not cached and raw.seconds > 0 else 0.0
     report_doc = {
@@ -489,7 +533,13 @@ def run_track(
         "cpu_seconds": raw.cpu_seconds,
         "fps": fps,
         "cached_raw_pass": cached,
-        "frames_without_pose": {p.name: int((~valid[:, p.index]).sum()) for p in scene.parts},
+        "frames_without_pose": {
+            p.name: int((~valid[:, p.index] & ~carried[:, p.index]).sum()) for p in scene.parts
+        },
+        "frames_carried": {p.name: int(carried[:, p.index].sum()) for p in scene.parts},
+        "frames_drifted": {
+            p.name: int(drift[p.index].sum()) if p.index in drift else 0 for p in scene.parts
+        },
         "mean_confidence": mean_conf,
         "camera_source": cam.source,
         "hand_source": hand_source,
@@ -533,7 +583,7 @@ def run_track(
             "T_cam_part": from_matrix(T_cam),
             "confidence": conf,
             "valid": valid,
-            "carried": carried & ~valid,
+            "carried": carried,
         },
         {
             "hand_names": np.array(hand_names),
@@ -552,6 +602,7 @@ def run_track(
         seconds=time.perf_counter() - t_start,
         fps=fps,
         missing=missing,
+        carried=carried_share,
         mean_confidence=mean_conf,
         camera_source=cam.source,
         hand_source=hand_source,

@@ -1,0 +1,135 @@
+"""Render-and-compare of a tracked pose: does the part's texture at the pose match the frame?
+
+Flow points on a part that the hand closes over ride the fingers, and PnP then
+follows them into a pose tens of degrees and centimetres off that still has
+inliers and a small reprojection error. The part's own look tells such a pose
+apart: the textured render mesh's visible vertices, projected at the pose,
+land on the part's colours in the frame when the pose is right and on the
+table or the hand when it is not. The score is the zero-mean normalised cross
+correlation of the vertex colours with the frame's colours under them, left
+out the hand's pixels (inside its MediaPipe keypoints' hull, or skin-coloured);
+a pose scoring well under the part's usual score is a drift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from .follow import SKIN_HI, SKIN_LO
+
+F64 = npt.NDArray[np.float64]
+B = npt.NDArray[np.bool_]
+
+MIN_SAMPLES = 200  # visible vertices off the hand a score needs
+DRIFT_SHARE = 0.5  # a pose scoring under this share of the part's median score drifted
+HAND_MARGIN_PX = 8  # the hand's hull is grown by this much
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A part's render mesh as coloured points (part frame).
+
+    Attributes:
+        vertices: ``(V, 3)`` metres.
+        normals: ``(V, 3)`` unit vertex normals.
+        colours: ``(V, 3)`` RGB in [0, 255], sampled from the baked texture.
+    """
+
+    vertices: F64
+    normals: F64
+    colours: F64
+
+
+def load_texture(render_mesh: Path) -> Texture | None:
+    """The render mesh's vertices with their texture colours, or None without a textured mesh."""
+    import trimesh
+
+    try:
+        mesh = trimesh.load(render_mesh, force="mesh")
+        colours = np.asarray(mesh.visual.to_color().vertex_colors, np.float64)[:, :3]  # pyright: ignore[reportAttributeAccessIssue]
+    except (ValueError, OSError, AttributeError):
+        return None
+    vertices = np.asarray(mesh.vertices, np.float64)  # pyright: ignore[reportAttributeAccessIssue]
+    if len(colours) != len(vertices) or len(vertices) == 0:
+        return None
+    normals = np.asarray(mesh.vertex_normals, np.float64)  # pyright: ignore[reportAttributeAccessIssue]
+    return Texture(vertices, normals, colours)
+
+
+def hand_mask(shape: tuple[int, int], hands_xy: F64) -> npt.NDArray[np.uint8]:
+    """``(H, W)`` 255 inside each seen hand's keypoint hull (grown by HAND_MARGIN_PX), else 0.
+
+    Args:
+        shape: ``(H, W)`` of the frame.
+        hands_xy: ``(Hh, 21, 2)`` keypoints in pixels, NaN for a hand not seen.
+    """
+    mask = np.zeros(shape, np.uint8)
+    for xy in hands_xy:
+        if np.all(np.isfinite(xy)):
+            cv2.fillConvexPoly(mask, cv2.convexHull(xy.astype(np.int32)), 255)  # pyright: ignore[reportCallIssue, reportArgumentType]
+    if mask.any():
+        grow = np.ones((2 * HAND_MARGIN_PX + 1,) * 2, np.uint8)
+        mask = np.asarray(cv2.dilate(mask, grow), dtype=np.uint8)
+    return mask
+
+
+def texture_score(
+    bgr: npt.NDArray[np.uint8],
+    T_cam_part: F64,
+    texture: Texture,
+    K: F64,
+    hand: npt.NDArray[np.uint8] | None = None,
+) -> tuple[float, int]:
+    """How well the part's texture at ``T_cam_part`` matches the frame, and the samples it used.
+
+    Args:
+        bgr: ``(H, W, 3)`` the frame.
+        T_cam_part: ``(4, 4)`` the pose to check.
+        texture: The part's coloured vertices.
+        K: ``(3, 3)`` intrinsics.
+        hand: ``(H, W)`` nonzero where the hand is (:func:`hand_mask`), or None.
+
+    Returns:
+        The zero-mean NCC over RGB in [-1, 1] (NaN with fewer than MIN_SAMPLES samples) and
+        the number of samples.
+    """
+    R, t = T_cam_part[:3, :3], T_cam_part[:3, 3]
+    P = texture.vertices @ R.T + t
+    facing = np.einsum("ij,ij->i", texture.normals @ R.T, P) < 0
+    front = facing & (P[:, 2] > 1e-3)
+    uv = P[front] @ K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    h, w = bgr.shape[:2]
+    x, y = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    x, y, colours = x[inside], y[inside], texture.colours[front][inside]
+    pixels = bgr[y, x]
+    ycc = cv2.cvtColor(pixels[None], cv2.COLOR_BGR2YCrCb)[0]
+    off = ~np.all((ycc >= SKIN_LO) & (ycc <= SKIN_HI), axis=1)
+    if hand is not None:
+        off &= hand[y, x] == 0
+    a = pixels[off][:, ::-1].astype(np.float64)  # RGB
+    b = colours[off]
+    n = len(a)
+    if n < MIN_SAMPLES:
+        return float("nan"), n
+    a -= a.mean(0)
+    b -= b.mean(0)
+    den = float(np.sqrt((a**2).sum() * (b**2).sum()))
+    return (float((a * b).sum()) / den if den > 0 else float("nan")), n
+
+
+def drifted(scores: F64) -> B:
+    """``(F,)`` frames whose score is under DRIFT_SHARE of the part's median (NaN: no verdict)."""
+    ok = np.isfinite(scores)
+    if ok.sum() < 3:
+        return np.zeros(len(scores), bool)
+    ref = float(np.median(scores[ok]))
+    if ref <= 0:
+        return np.zeros(len(scores), bool)
+    return ok & (np.nan_to_num(scores, nan=np.inf) < DRIFT_SHARE * ref)

@@ -1,0 +1,104 @@
+"""Render-and-compare: a part's texture at a pose against the frame."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.geometry import as_matrix
+from pipeline.task import Workspace
+from pipeline.track._assets import load_scene
+from pipeline.track.appearance import (
+    DRIFT_SHARE,
+    Texture,
+    drifted,
+    hand_mask,
+    load_texture,
+    texture_score,
+)
+from pipeline.track.video import iter_frames, probe_video
+
+K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+
+
+def _painted_square(rng: np.random.Generator) -> Texture:
+    """A 10 cm square facing the camera, painted with smooth random colours."""
+    n = 200
+    paint = cv2.GaussianBlur(rng.uniform(0, 255, (n, n, 3)).astype(np.float32), (0, 0), 4.0)
+    paint = (paint - paint.mean()) * 4 + 128
+    g = np.linspace(-0.05, 0.05, n)
+    x, y = np.meshgrid(g, g)
+    vertices = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
+    normals = np.tile([0.0, 0.0, -1.0], (n * n, 1))
+    return Texture(vertices, normals, np.clip(paint.reshape(-1, 3), 0, 255).astype(np.float64))
+
+
+def _pose(x: float, y: float, z: float, yaw_deg: float = 0.0) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.0, np.radians(yaw_deg)]))[0]
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+def _render(texture: Texture, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A BGR frame: the square's colours splatted at ``T`` over a brown, noisy table."""
+    img = np.clip(rng.normal([40, 70, 110], 12, (480, 640, 3)), 0, 255).astype(np.uint8)
+    P = texture.vertices @ T[:3, :3].T + T[:3, 3]
+    uv = P @ K.T
+    uv = np.round(uv[:, :2] / uv[:, 2:3]).astype(int)
+    img[uv[:, 1], uv[:, 0]] = texture.colours[:, ::-1].astype(np.uint8)
+    return img
+
+
+def test_the_right_pose_scores_high_and_a_drifted_one_low() -> None:
+    rng = np.random.default_rng(0)
+    tex = _painted_square(rng)
+    truth = _pose(0.0, 0.0, 0.5)
+    frame = _render(tex, truth, rng)
+    right, n = texture_score(frame, truth, tex, K)
+    assert right > 0.8 and n > 10_000
+    slid, _ = texture_score(frame, _pose(0.04, 0.02, 0.5), tex, K)  # 40% of its size off
+    turned, _ = texture_score(frame, _pose(0.0, 0.0, 0.5, yaw_deg=40.0), tex, K)
+    deeper, _ = texture_score(frame, _pose(0.0, 0.0, 0.75), tex, K)  # drifted away in depth
+    assert max(slid, turned, deeper) < DRIFT_SHARE * right
+    scores = np.array([right, right * 0.95, slid, turned, deeper, np.nan, right])
+    assert drifted(scores).tolist() == [False, False, True, True, True, False, False]
+
+
+def test_the_hand_is_left_out_and_a_hidden_part_gives_no_verdict() -> None:
+    rng = np.random.default_rng(1)
+    tex = _painted_square(rng)
+    T = _pose(0.0, 0.0, 0.5)
+    frame = _render(tex, T, rng)
+    # A hand over the whole square: its hull covers every sample.
+    corners = np.array([[200.0, 120.0], [440.0, 120.0], [440.0, 360.0], [200.0, 360.0]])
+    hand = np.concatenate([corners, np.repeat(corners[:1], 17, axis=0)])[None]
+    mask = hand_mask((480, 640), hand)
+    assert mask[240, 320] == 255 and mask[10, 10] == 0
+    s, n = texture_score(frame, T, tex, K, mask)
+    assert np.isnan(s) and n == 0
+    assert not drifted(np.array([0.9, np.nan, 0.85])).any()
+    # An unseen hand masks nothing.
+    assert not hand_mask((480, 640), np.full((1, 21, 2), np.nan)).any()
+
+
+def test_on_a_real_scan_the_tracked_pose_beats_a_slid_one(staged_toy: Path) -> None:
+    ws = Workspace.open(staged_toy)
+    scene = load_scene(ws.assets_dir)
+    part = scene.parts[0]
+    assert part.render_path is not None
+    tex = load_texture(part.render_path)
+    assert tex is not None and np.ptp(tex.colours) > 50  # the baked texture, not a flat colour
+    tr = np.load(ws.track_dir / "track.npz")
+    frame = next(iter(iter_frames(probe_video(ws.demo_path(ws.load())))))
+    T = as_matrix(tr["T_cam_part"][0, 0])
+    right, _ = texture_score(frame, T, tex, tr["K"])
+    slid = T.copy()
+    slid[:3, 3] += T[:3, :3] @ np.array([0.6 * part.size, 0.0, 0.0])
+    wrong, _ = texture_score(frame, slid, tex, tr["K"])
+    assert right > 0.2 and wrong < DRIFT_SHARE * right, (right, wrong)
+    report = json.loads((ws.track_dir / "report.json").read_text())
+    assert report["frames"] == len(tr["T_cam_part"])
