@@ -2,7 +2,7 @@
 
 from .articulation import Joint, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
-from .carry import CarrySpan, carry
+from .carry import CarrySpan, carry_losses
 from .follow import Observation, Tracker, TrackerSettings
 from .hands import GraspEvent, HandDetection, HandDetector, nearest_part, onset_and_stop
 from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
@@ -31,7 +31,7 @@ __all__ = [
     "Tracker",
     "TrackerSettings",
     "VideoInfo",
-    "carry",
+    "carry_losses",
     "confidence",
     "constrain",
     "detect_features",

@@ -2,8 +2,8 @@
 
 A grasped part is often hidden by the hand that carries it (a mug held by its
 handle, a toy in a closed fist) while the hand itself stays in view. Across
-such a loss the part is still until the hand picks it up, moves with the hand,
-and is still again once put down. Its image then follows the palm's 2D
+such a loss the part is still until the hand picks it up (unless it was lost
+in the hand already), moves with the hand, and is still again once put down. Its image then follows the palm's 2D
 keypoints, whose MediaPipe estimates are steady, rather than MediaPipe's 3D
 hand, whose depth and rotation are not (measured on the examples: tens of
 degrees and centimetres of drift over a carry). Depth and rotation go from
@@ -35,6 +35,7 @@ MOVED_FRAC = 0.1  # ... less travel (share of its size) than this was no carry
 PAUSE_FRAMES = 2.0  # px of displacement misfit one px/frame of palm speed at pick or drop costs
 MISS_SHARE = 0.25  # the palm's displacement may miss the part's by this share of it (+5 px) ...
 PAUSE_SHARE = 0.05  # ... and the palm may move this share of it a frame at the pick and the drop
+WITH_PALM = 0.4  # a part moves with the palm when their image velocities differ by under this share
 SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
 
 
@@ -92,6 +93,21 @@ def _moved(T_a: F64, T_b: F64, size: float) -> bool:
     return bool(ang > MOVED_DEG or np.linalg.norm(T_b[:3, 3] - T_a[:3, 3]) > MOVED_FRAC * size)
 
 
+def _with_palm(T: F64, end: int, beside: int, K: F64, kp2d: F64) -> bool:
+    """Whether the part's image moves with the palm's between frames ``beside`` and ``end``."""
+    if not 0 <= beside < len(T):
+        return False
+    palm = kp2d[[beside, end]][:, list(PALM)].mean(axis=1)  # (2, 2) px
+    if not np.all(np.isfinite(palm)):
+        return False
+    c = T[[beside, end], :3, 3]
+    uv = (c @ K.T)[:, :2] / c[:, 2:3]
+    v_palm = float(np.linalg.norm(palm[1] - palm[0]))
+    return v_palm > 1.0 and float(np.linalg.norm(uv[1] - uv[0] - (palm[1] - palm[0]))) < (
+        WITH_PALM * v_palm
+    )
+
+
 def _smooth(x: F64) -> F64:
     """``(n, k)`` samples through a centred quadratic filter (jitter off, motion kept)."""
     n = len(x)
@@ -99,7 +115,7 @@ def _smooth(x: F64) -> F64:
     return np.asarray(savgol_filter(x, w, 2, axis=0), dtype=np.float64) if w >= 3 else x
 
 
-def carry(
+def carry_losses(
     T_cam_part: F64, valid: B, size: float, kp2d: F64, K: F64, part: int = 0
 ) -> tuple[F64, list[CarrySpan]]:
     """Fill the losses of one part that a hand on it spans with the hand's motion.
@@ -151,11 +167,12 @@ def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 |
     ``last`` and ``nxt`` are the frames the part is seen in either side of the loss. The
     hand picks the part up at frame ``g`` and puts it down at ``r``: the pair whose palm
     displacement in the image best matches the part's, at frames the palm is slow (a hand
-    pauses to close and to open). In between, the part's image keeps its offset from the
-    palm's centroid (what is left at ``r`` spread over the carry); its depth and rotation
-    go from those at ``last`` to those at ``nxt`` as the palm covers its path. None when
-    the hand's motion does not explain the part's (no pick and drop at pauses that match
-    its displacement): the gap fill stands.
+    pauses to close and to open; an end where the part is seen moving with the palm needs
+    no pause: the part is in the hand there). In between, the part's image keeps its
+    offset from the palm's centroid (what is left at ``r`` spread over the carry); its
+    depth and rotation go from those at ``last`` to those at ``nxt`` as the palm covers its
+    path. None when the hand's motion does not explain the part's (no pick and drop at
+    pauses that match its displacement): the gap fill stands.
     """
     frames = np.arange(last, nxt + 1)
     n = len(frames)
@@ -167,12 +184,19 @@ def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 |
     uv = (c @ K.T)[:, :2] / c[:, 2:3]
     d = uv[1] - uv[0]
     speed = np.linalg.norm(np.gradient(P, axis=0), axis=1)  # px a frame
+    # Where the part is seen moving with the palm, it is in the hand already: the pick (the
+    # drop) may be that end itself, with no pause.
+    pause_g, pause_r = speed.copy(), speed.copy()
+    if _with_palm(T, last, last - 1, K, kp2d):
+        pause_g[0] = 0.0
+    if _with_palm(T, nxt, nxt + 1, K, kp2d):
+        pause_r[-1] = 0.0
     miss = np.linalg.norm(P[None, :] - P[:, None] - d, axis=2)  # [g, r]
-    cost = miss + PAUSE_FRAMES * (speed[:, None] + speed[None, :])
+    cost = miss + PAUSE_FRAMES * (pause_g[:, None] + pause_r[None, :])
     cost[np.tril_indices(n)] = np.inf  # g < r
     g, r = (int(i) for i in np.unravel_index(int(np.argmin(cost)), cost.shape))
     travel = float(np.linalg.norm(d))
-    if miss[g, r] > MISS_SHARE * travel + 5.0 or max(speed[g], speed[r]) > PAUSE_SHARE * travel:
+    if miss[g, r] > MISS_SHARE * travel + 5.0 or max(pause_g[g], pause_r[r]) > PAUSE_SHARE * travel:
         return None
     path = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
     u = np.clip((path - path[g]) / max(path[r] - path[g], 1e-9), 0.0, 1.0)  # carry progress

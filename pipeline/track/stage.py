@@ -30,7 +30,7 @@ from ._raw import RawTrack, raw_key, raw_pass
 from .appearance import drifted, hand_mask, load_texture, texture_score
 from .articulation import Joint, box_axes, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
-from .carry import carry
+from .carry import carry_losses
 from .follow import TrackerSettings
 from .hands import (
     INDEX_TIP,
@@ -387,7 +387,7 @@ def run_track(
     for p, s in zip(scene.parts, smoothed, strict=True):
         if p.index not in tracked or p.index in unfound:
             continue
-        T_p, found = carry(T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index)
+        T_p, found = carry_losses(T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index)
         T_cam[:, p.index] = T_rigid[:, p.index] = T_p
         for span in found:
             carried[span.start : span.stop, p.index] = True

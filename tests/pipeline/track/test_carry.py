@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.track.carry import PALM, CarrySpan, carry
+from pipeline.track.carry import PALM, CarrySpan, carry_losses
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 Z = 0.6  # metres: the part's depth, kept constant so only the image path is tested
@@ -76,7 +76,7 @@ def _valid() -> np.ndarray:
 
 def test_a_carried_part_follows_the_palm_across_the_loss() -> None:
     truth, fill, kp = _pick_and_place(np.random.default_rng(0))
-    out, spans = carry(fill, _valid(), SIZE, kp, K, part=3)
+    out, spans = carry_losses(fill, _valid(), SIZE, kp, K, part=3)
     assert spans == [CarrySpan(part=3, hand=0, start=LOST, stop=FOUND)]
     err = np.linalg.norm(_uv(out) - _uv(truth), axis=1)
     err_fill = np.linalg.norm(_uv(fill) - _uv(truth), axis=1)
@@ -93,7 +93,7 @@ def test_a_still_part_under_a_passing_hand_stays_still() -> None:
     uv = np.tile([300.0, 300.0], (F, 1))
     T = _poses(uv)
     palm = np.linspace([100.0, 280.0], [520.0, 280.0], F)  # sweeps across the part
-    out, spans = carry(T, _valid(), SIZE, _hand(palm, palm - OFFSET, rng), K)
+    out, spans = carry_losses(T, _valid(), SIZE, _hand(palm, palm - OFFSET, rng), K)
     assert spans == [] and np.array_equal(out, T)
 
 
@@ -106,12 +106,27 @@ def test_a_hand_that_does_not_explain_the_motion_is_not_followed() -> None:
     kp_wrong[mid, 0] = (
         2 * centre - kp[mid, 0] + (kp[mid, 0] - kp[mid, 0].mean(1, keepdims=True)) * 2
     )
-    out, spans = carry(fill, _valid(), SIZE, kp_wrong, K)
+    out, spans = carry_losses(fill, _valid(), SIZE, kp_wrong, K)
     assert spans == [] and np.array_equal(out, fill)
 
 
 def test_no_hand_in_the_loss_means_no_carry() -> None:
     _, fill, kp = _pick_and_place(np.random.default_rng(3))
     kp[LOST:FOUND] = np.nan
-    out, spans = carry(fill, _valid(), SIZE, kp, K)
+    out, spans = carry_losses(fill, _valid(), SIZE, kp, K)
     assert spans == [] and np.array_equal(out, fill)
+
+
+def test_a_part_lost_while_already_in_the_hand_is_carried_from_the_loss() -> None:
+    truth, _, kp = _pick_and_place(np.random.default_rng(4))
+    lost = PICK + 5  # the hand has the part, and it moves with the palm, when it is lost
+    valid = np.ones(F, bool)
+    valid[lost:FOUND] = False
+    fill = truth.copy()
+    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
+    uv = _uv(truth)
+    fill[lost:FOUND] = _poses((1 - s[:, None]) * uv[lost - 1] + s[:, None] * uv[FOUND])
+    out, spans = carry_losses(fill, valid, SIZE, kp, K)
+    assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - uv, axis=1)[lost:FOUND]
+    assert err.max() < 4.0, err.max()
