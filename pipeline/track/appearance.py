@@ -124,12 +124,27 @@ def texture_score(
     return (float((a * b).sum()) / den if den > 0 else float("nan")), n
 
 
-def drifted(scores: F64) -> B:
-    """``(F,)`` frames whose score is under DRIFT_SHARE of the part's median (NaN: no verdict)."""
+def drifted(scores: F64, measured: B | None = None) -> B:
+    """``(F,)`` frames whose pose drifted: a score under DRIFT_SHARE of the part's median.
+
+    A frame with no verdict (NaN: too little of the part in view) right after a drifted one
+    counts as drifted too, until a frame passes or the part is lost (``measured`` false: it
+    is found afresh after): the flow carries a drifted pose on, so it stays suspect until it
+    is seen to be right again.
+    """
     ok = np.isfinite(scores)
+    out = np.zeros(len(scores), bool)
     if ok.sum() < 3:
-        return np.zeros(len(scores), bool)
+        return out
     ref = float(np.median(scores[ok]))
     if ref <= 0:
-        return np.zeros(len(scores), bool)
-    return ok & (np.nan_to_num(scores, nan=np.inf) < DRIFT_SHARE * ref)
+        return out
+    low = ok & (np.nan_to_num(scores, nan=np.inf) < DRIFT_SHARE * ref)
+    suspect = False
+    for f in range(len(scores)):
+        if ok[f]:
+            suspect = bool(low[f])
+        elif measured is not None and not measured[f]:
+            suspect = False
+        out[f] = suspect
+    return out

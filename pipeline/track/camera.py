@@ -151,46 +151,77 @@ class Calibration:
 MIN_VIEW_INLIERS = 25
 MIN_CALIB_POINTS = 150
 MAX_FOCAL_STD = 0.01  # relative standard deviation of the fitted focal length
+COARSE_STEPS = 21  # focal lengths tried before the joint fit
+
+
+def _view_errors(
+    obj: list[npt.NDArray[np.float32]], img: list[npt.NDArray[np.float32]], K: F64
+) -> F64:
+    """``(V,)`` sum of squared reprojection errors (px^2) of each view, its pose re-fitted at ``K``.
+
+    The pose comes from SQPnP, then Levenberg-Marquardt; a view PnP fails on costs inf.
+    """
+    out = np.full(len(obj), np.inf)
+    for v, (o, i) in enumerate(zip(obj, img, strict=True)):
+        try:
+            ok, rvec, tvec = cv2.solvePnP(o, i, K, None, flags=cv2.SOLVEPNP_SQPNP)
+            if not ok:
+                continue
+            rvec, tvec = cv2.solvePnPRefineLM(o, i, K, None, rvec, tvec)
+        except cv2.error:
+            continue
+        proj = cv2.projectPoints(o, rvec, tvec, K, None)[0].reshape(-1, 2)
+        out[v] = float(((proj - i.reshape(-1, 2)) ** 2).sum())
+    return out
+
+
+def _with_focal(K: F64, f: float) -> F64:
+    out = K.copy()
+    out[0, 0] = out[1, 1] = f
+    return out
 
 
 def _fit_focal(
-    obj: list[npt.NDArray[np.float32]],
-    img: list[npt.NDArray[np.float32]],
-    size: tuple[int, int],
-    K: F64,
-    flags: int,
+    obj: list[npt.NDArray[np.float32]], img: list[npt.NDArray[np.float32]], K: F64
 ) -> tuple[float, F64, float] | None:
-    """``(rms, K, relative std of f)`` of a focal-only calibration; badly fitting views are dropped once.
+    """``(rms, K, relative std of f)`` of a focal-only fit; badly fitting views are dropped once.
 
-    The spread comes from how much worse the fit gets with the focal length held 3% off either
-    way (extrinsics re-fitted): views that cannot tell focal length from depth barely change.
+    The focal length minimises the reprojection error with every view's pose re-fitted
+    (a profile over f: a grid of x0.7 to x1.4 of ``K``'s, then a bounded scalar search), so
+    no joint optimisation can run off to a far minimum (OpenCV's calibrateCamera went to
+    x0.07 from the scan phone's focal length on the toy's few, small views). The spread
+    comes from how much worse the fit gets with the focal length 3% off either way: views
+    that cannot tell focal length from depth barely change.
     """
-    try:
-        for _ in range(2):
-            err, K1, _, _, _, _, _, per_view = cv2.calibrateCameraExtended(
-                obj, img, size, K.copy(), np.zeros(5), flags=flags
-            )
-            bad = np.asarray(per_view).reshape(-1) > 2.5
-            if not bad.any() or bad.all() or len(obj) - int(bad.sum()) < 2:
-                break
-            obj = [o for o, b in zip(obj, bad, strict=True) if not b]
-            img = [i for i, b in zip(img, bad, strict=True) if not b]
-        worse = []
-        for r in (0.97, 1.03):
-            Kr = np.asarray(K1, dtype=np.float64).copy()
-            Kr[0, 0] *= r
-            Kr[1, 1] *= r
-            e, *_ = cv2.calibrateCamera(
-                obj, img, size, Kr, np.zeros(5), flags=flags | cv2.CALIB_FIX_FOCAL_LENGTH
-            )
-            worse.append(float(e))
-    except cv2.error:
-        return None
+    from scipy.optimize import minimize_scalar
+
+    f0 = float(K[0, 0])
+
+    def cost(f: float) -> float:
+        return float(_view_errors(obj, img, _with_focal(K, f)).sum())
+
+    for _ in range(2):
+        n = sum(len(o) for o in obj)
+        grid = f0 * np.geomspace(0.7, 1.4, COARSE_STEPS)
+        costs = [cost(f) for f in grid]
+        k = int(np.argmin(costs))
+        if not np.isfinite(costs[k]):
+            return None
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        f = float(minimize_scalar(cost, bounds=(lo, hi), method="bounded").x)  # pyright: ignore[reportAttributeAccessIssue]
+        per_view = _view_errors(obj, img, _with_focal(K, f))
+        rms_view = np.sqrt(per_view / (2 * np.array([len(o) for o in obj])))
+        bad = rms_view > 2.5
+        if not bad.any() or bad.all() or len(obj) - int(bad.sum()) < 2:
+            break
+        obj = [o for o, b in zip(obj, bad, strict=True) if not b]
+        img = [i for i, b in zip(img, bad, strict=True) if not b]
+    err2 = float(per_view.sum()) / (2 * n)  # per-coordinate mean squared error
+    worse = min(cost(f * 0.97), cost(f * 1.03)) / (2 * n)
     # Squared-error rise a 3% focal change causes, in units of the per-coordinate noise:
     # a chi-square, so the focal length's standard deviation is 3% / sqrt of it.
-    n = sum(len(o) for o in obj)
-    rise = n * (min(worse) ** 2 - float(err) ** 2) / max(float(err) ** 2 / 2, 1e-12)
-    return float(err), np.asarray(K1, dtype=np.float64), 0.03 / np.sqrt(max(rise, 1e-12))
+    rise = 2 * n * (worse - err2) / max(err2, 1e-12)
+    return float(np.sqrt(err2)), _with_focal(K, f), 0.03 / np.sqrt(max(rise, 1e-12))
 
 
 def calibrate(
@@ -210,7 +241,6 @@ def calibrate(
     source, rms, warning = ("task" if not fit_focal else "scan"), float("nan"), ""
     feats = [detect_features(g, sift) for g in grays]
     matches = [matcher.match(f) for f in feats]
-    h, w = grays[0].shape[:2]
 
     def table_pool() -> tuple[F64, F64]:
         pts, xy = [], []
@@ -244,11 +274,7 @@ def calibrate(
                     "using the scan phone's (set task.track.focal_px if the demo used another lens)"
                 )
                 break
-            flags = (
-                cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT | cv2.CALIB_FIX_ASPECT_RATIO
-                | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3
-            )  # fmt: skip
-            fitted = _fit_focal(obj, img, (w, h), K, flags)
+            fitted = _fit_focal(obj, img, K)
             if fitted is None:
                 warning = "the demo camera's focal length fit failed; using the scan phone's"
                 break

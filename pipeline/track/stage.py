@@ -141,7 +141,7 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
         hand = hand_mask((bgr.shape[0], bgr.shape[1]), kp2d[f]) if kp2d.size else None
         for i in todo:
             scores[i][f] = texture_score(bgr, raw.T_cam_part[f, i], textures[i], K, hand)[0]
-    out = {i: drifted(s) for i, s in scores.items()}
+    out = {i: drifted(s, raw.measured[:, i]) for i, s in scores.items()}
     return {i: m for i, m in out.items() if m.any()}
 
 

@@ -64,8 +64,12 @@ def test_the_right_pose_scores_high_and_a_drifted_one_low() -> None:
     turned, _ = texture_score(frame, _pose(0.0, 0.0, 0.5, yaw_deg=40.0), tex, K)
     deeper, _ = texture_score(frame, _pose(0.0, 0.0, 0.75), tex, K)  # drifted away in depth
     assert max(slid, turned, deeper) < DRIFT_SHARE * right
-    scores = np.array([right, right * 0.95, slid, turned, deeper, np.nan, right])
-    assert drifted(scores).tolist() == [False, False, True, True, True, False, False]
+    scores = np.array([np.nan, right, right * 0.95, slid, turned, deeper, np.nan, right])
+    # A frame with no verdict after a drifted one is suspect, until one passes ...
+    assert drifted(scores).tolist() == [False, False, False, True, True, True, True, False]
+    # ... or the part is lost (it is found afresh after).
+    measured = np.array([True, True, True, True, True, True, False, True])
+    assert not drifted(scores, measured)[6]
 
 
 def test_the_hand_is_left_out_and_a_hidden_part_gives_no_verdict() -> None:

@@ -1,11 +1,11 @@
-"""The demo camera in the world: table first, agreeing static parts fused, fallbacks said."""
+"""The demo camera: its focal length fitted on the views, then its pose (table first, agreeing static parts fused, fallbacks said)."""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.track.camera import estimate_camera
+from pipeline.track.camera import MAX_FOCAL_STD, _fit_focal, estimate_camera
 
 
 def _T(rv: list[float], t: list[float]) -> np.ndarray:
@@ -45,3 +45,36 @@ def test_fallbacks_come_with_a_warning() -> None:
     first = {"toy": (T_CAM_WORLD @ T_WORLD_MAKER, T_WORLD_MAKER, 50.0)}
     cam = estimate_camera(None, 0.0, {}, first)
     assert cam.source == "first_frame" and "scan" in cam.warning
+
+
+def _views(
+    K: np.ndarray, rng: np.random.Generator, specs: list[tuple[float, float, int]]
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Views of random point clouds: ``(radius m, depth m, points)`` each, 0.5 px of noise."""
+    obj, img = [], []
+    for radius, depth, n in specs:
+        pts = rng.uniform(-radius, radius, (n, 3))
+        R = Rotation.from_rotvec(rng.normal(0.0, 0.4, 3)).as_matrix()
+        cam = pts @ R.T + [rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), depth]
+        uv = cam @ K.T
+        uv = uv[:, :2] / uv[:, 2:3] + rng.normal(0.0, 0.5, (n, 2))
+        obj.append(pts.astype(np.float32))
+        img.append(uv.astype(np.float32))
+    return obj, img
+
+
+def test_the_focal_length_is_fitted_from_a_far_start_and_its_spread_is_honest() -> None:
+    rng = np.random.default_rng(0)
+    K = np.array([[515.0, 0.0, 320.0], [0.0, 515.0, 240.0], [0.0, 0.0, 1.0]])
+    start = K.copy()
+    start[0, 0] = start[1, 1] = 480.0  # the scan phone's, 7% off
+    # A large, deep view (the table) and two small ones (a toy), as on the toy's demo.
+    obj, img = _views(K, rng, [(0.3, 0.9, 1600), (0.04, 0.5, 31), (0.04, 0.5, 31)])
+    fitted = _fit_focal(obj, img, start)
+    assert fitted is not None
+    rms, K_fit, spread = fitted
+    assert abs(K_fit[0, 0] / 515.0 - 1) < 0.005 and rms < 1.0 and spread < MAX_FOCAL_STD
+    # Two small, far views cannot tell focal length from depth.
+    obj, img = _views(K, rng, [(0.02, 1.5, 30), (0.02, 1.5, 30)])
+    fitted = _fit_focal(obj, img, start)
+    assert fitted is None or fitted[2] > MAX_FOCAL_STD
