@@ -27,6 +27,8 @@ B = npt.NDArray[np.bool_]
 
 MIN_SAMPLES = 200  # visible vertices off the hand a score needs
 DRIFT_SHARE = 0.5  # a pose scoring under this share of the part's median score drifted
+RECOVER_SHARE = 0.75  # after a drift, a pose is right again at this share of the median score ...
+RECOVER_SAMPLES = 0.25  # ... on at least this share of the part's median samples
 HAND_MARGIN_PX = 8  # the hand's hull is grown by this much
 
 
@@ -124,27 +126,40 @@ def texture_score(
     return (float((a * b).sum()) / den if den > 0 else float("nan")), n
 
 
-def drifted(scores: F64, measured: B | None = None) -> B:
+def drifted(
+    scores: F64, samples: npt.NDArray[np.int64] | None = None, measured: B | None = None
+) -> B:
     """``(F,)`` frames whose pose drifted: a score under DRIFT_SHARE of the part's median.
 
-    A frame with no verdict (NaN: too little of the part in view) right after a drifted one
-    counts as drifted too, until a frame passes or the part is lost (``measured`` false: it
-    is found afresh after): the flow carries a drifted pose on, so it stays suspect until it
-    is seen to be right again.
+    A drifted pose is carried on by the flow, so the frames after one stay drifted until
+    one is seen to be right: a score of at least RECOVER_SHARE of the median on at least
+    RECOVER_SAMPLES of the part's median sample count (a verdict on a sliver of the part
+    beside the hand is too weak to clear it), or the part is lost (``measured`` false: it
+    is found afresh after).
+
+    Args:
+        scores: ``(F,)`` :func:`texture_score` per frame, NaN without a verdict.
+        samples: ``(F,)`` the samples each score used (None: every verdict counts in full).
+        measured: ``(F,)`` frames with a measured pose (None: all).
     """
+    F = len(scores)
     ok = np.isfinite(scores)
-    out = np.zeros(len(scores), bool)
+    out = np.zeros(F, bool)
     if ok.sum() < 3:
         return out
     ref = float(np.median(scores[ok]))
     if ref <= 0:
         return out
+    n = np.full(F, np.inf) if samples is None else np.asarray(samples, np.float64)
+    n_ref = float(np.median(n[ok]))
     low = ok & (np.nan_to_num(scores, nan=np.inf) < DRIFT_SHARE * ref)
+    clear = ok & (np.nan_to_num(scores, nan=-np.inf) >= RECOVER_SHARE * ref)
+    clear &= n >= RECOVER_SAMPLES * n_ref
     suspect = False
-    for f in range(len(scores)):
-        if ok[f]:
-            suspect = bool(low[f])
-        elif measured is not None and not measured[f]:
+    for f in range(F):
+        if low[f]:
+            suspect = True
+        elif clear[f] or (measured is not None and not measured[f]):
             suspect = False
         out[f] = suspect
     return out

@@ -132,6 +132,7 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
         return {}
     F = raw.frames
     scores = {i: np.full(F, np.nan) for i in textures}
+    samples = {i: np.zeros(F, np.int64) for i in textures}
     for f, bgr in enumerate(iter_frames(info)):
         if f >= F:
             break
@@ -140,8 +141,10 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
             continue
         hand = hand_mask((bgr.shape[0], bgr.shape[1]), kp2d[f]) if kp2d.size else None
         for i in todo:
-            scores[i][f] = texture_score(bgr, raw.T_cam_part[f, i], textures[i], K, hand)[0]
-    out = {i: drifted(s, raw.measured[:, i]) for i, s in scores.items()}
+            scores[i][f], samples[i][f] = texture_score(
+                bgr, raw.T_cam_part[f, i], textures[i], K, hand
+            )
+    out = {i: drifted(s, samples[i], raw.measured[:, i]) for i, s in scores.items()}
     return {i: m for i, m in out.items() if m.any()}
 
 

@@ -64,12 +64,21 @@ def test_the_right_pose_scores_high_and_a_drifted_one_low() -> None:
     turned, _ = texture_score(frame, _pose(0.0, 0.0, 0.5, yaw_deg=40.0), tex, K)
     deeper, _ = texture_score(frame, _pose(0.0, 0.0, 0.75), tex, K)  # drifted away in depth
     assert max(slid, turned, deeper) < DRIFT_SHARE * right
-    scores = np.array([np.nan, right, right * 0.95, slid, turned, deeper, np.nan, right])
+    good = [right, 0.95 * right] * 4
+    scores = np.array([np.nan, *good, slid, turned, deeper, np.nan, right])
     # A frame with no verdict after a drifted one is suspect, until one passes ...
-    assert drifted(scores).tolist() == [False, False, False, True, True, True, True, False]
+    assert drifted(scores).tolist() == [False] * 9 + [True] * 4 + [False]
     # ... or the part is lost (it is found afresh after).
-    measured = np.array([True, True, True, True, True, True, False, True])
-    assert not drifted(scores, measured)[6]
+    measured = np.ones(len(scores), bool)
+    measured[12] = False
+    assert not drifted(scores, measured=measured)[12]
+    # A fair score on a sliver of the part beside the hand does not clear a drift ...
+    samples = np.full(len(scores), n)
+    samples[-1] = n // 10
+    assert drifted(scores, samples)[-1]
+    # ... nor does a middling one on the whole part.
+    scores[-1] = 0.6 * right
+    assert drifted(scores)[-1]
 
 
 def test_the_hand_is_left_out_and_a_hidden_part_gives_no_verdict() -> None:
