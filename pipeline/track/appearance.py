@@ -110,6 +110,8 @@ def texture_score(
     x, y = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
     inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
     x, y, colours = x[inside], y[inside], texture.colours[front][inside]
+    if len(x) < MIN_SAMPLES:  # out of view
+        return float("nan"), len(x)
     pixels = bgr[y, x]
     ycc = cv2.cvtColor(pixels[None], cv2.COLOR_BGR2YCrCb)[0]
     off = ~np.all((ycc >= SKIN_LO) & (ycc <= SKIN_HI), axis=1)

@@ -151,7 +151,7 @@ class Calibration:
 MIN_VIEW_INLIERS = 25
 MIN_CALIB_POINTS = 150
 MAX_FOCAL_STD = 0.01  # relative standard deviation of the fitted focal length
-COARSE_STEPS = 21  # focal lengths tried before the joint fit
+COARSE_STEPS = 21  # focal lengths on the grid before the bounded search
 
 
 def _view_errors(
@@ -230,9 +230,9 @@ def calibrate(
     """Fit the focal length on sampled demo frames and place the table.
 
     Every part found in a sampled frame is one calibration view (its own pose); the table's
-    points, pooled over the frames (the camera is static), are one more. ``cv2.calibrateCamera``
-    then fits the focal length alone (principal point, aspect and distortion fixed). The fit
-    is kept only when it is well supported and explains the views.
+    points, pooled over the frames (the camera is static), are one more. :func:`_fit_focal`
+    then fits the focal length alone (principal point kept, square pixels, no
+    distortion). The fit is kept only when it is well supported and explains the views.
     """
     sift = cv2.SIFT.create(nfeatures=3000, contrastThreshold=0.02)
     matcher = Matcher(scene)

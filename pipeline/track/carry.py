@@ -3,11 +3,11 @@
 A grasped part is often hidden by the hand that carries it (a mug held by its
 handle, a toy in a closed fist) while the hand itself stays in view. Across
 such a loss the part is still until the hand picks it up (unless it was lost
-in the hand already), moves with the hand, and is still again once put down. Its image then follows the palm's 2D
-keypoints, whose MediaPipe estimates are steady, rather than MediaPipe's 3D
-hand, whose depth and rotation are not (measured on the examples: tens of
-degrees and centimetres of drift over a carry). Depth and rotation go from
-the part's pose before the loss to the one after it.
+in the hand already), moves with the hand, and is still again once put down.
+Its image then follows the palm's 2D keypoints, whose MediaPipe estimates are
+steady, rather than MediaPipe's 3D hand, whose depth and rotation are not
+(measured on the mug: tens of degrees and centimetres of drift over a carry).
+Depth and rotation go from the part's pose before the loss to the one after it.
 """
 
 from __future__ import annotations

@@ -149,7 +149,7 @@ def assign_hands(
     return kp, met, score
 
 
-def metric_points(xy: F64, metric: F64, K: F64) -> F64 | None:
+def _metric_points(xy: F64, metric: F64, K: F64) -> F64 | None:
     """Camera-frame ``(21, 3)`` keypoints by PnP of MediaPipe's metric landmarks, or None.
 
     The points are at MediaPipe's idea of the hand's size, so their depth is right only up
@@ -196,7 +196,7 @@ def lift_hands(
             if not np.all(np.isfinite(xy)):
                 continue
             rays = np.c_[xy, np.ones(21)] @ Kinv.T  # z = 1
-            pnp = metric_points(xy, metric[f, h], K)
+            pnp = _metric_points(xy, metric[f, h], K)
             z_tip = surface_depth[f, h]
             if np.isfinite(z_tip):
                 rel = (

@@ -54,9 +54,7 @@ STATIC_DEG = 2.0
 STATIC_FRAC = 0.03
 JOINT_FIT_FRAC = 0.08  # a joint whose misfit is under this fraction of the child's size drives it
 DOUBTFUL_SHARE = 0.25  # a part under the confidence threshold in more frames than this is warned of
-CARRIED_CONFIDENCE = (
-    0.45  # a pose from the carrying hand: above a gap fill, below the default threshold
-)
+CARRIED_CONFIDENCE = 0.45  # posed from the carrying hand: over a gap fill, under the default cut
 
 
 class TrackWarning(UserWarning):

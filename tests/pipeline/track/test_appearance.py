@@ -94,6 +94,9 @@ def test_the_hand_is_left_out_and_a_hidden_part_gives_no_verdict() -> None:
     s, n = texture_score(frame, T, tex, K, mask)
     assert np.isnan(s) and n == 0
     assert not drifted(np.array([0.9, np.nan, 0.85])).any()
+    # A part out of view has no verdict either.
+    s, n = texture_score(frame, _pose(2.0, 0.0, 0.5), tex, K)
+    assert np.isnan(s) and n == 0
     # An unseen hand masks nothing.
     assert not hand_mask((480, 640), np.full((1, 21, 2), np.nan)).any()
 
