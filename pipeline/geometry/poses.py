@@ -108,3 +108,32 @@ def slerp(wxyz_a: npt.ArrayLike, wxyz_b: npt.ArrayLike, s: npt.ArrayLike) -> Flo
     out[s == 0.0] = qa
     out[s == 1.0] = qb
     return out
+
+
+def look_at(
+    eye: npt.ArrayLike,
+    target: npt.ArrayLike,
+    up: npt.ArrayLike = (0.0, 0.0, 1.0),
+    roll_deg: float = 0.0,
+) -> FloatArray:
+    """``T_world_cam`` (7,) of an OpenCV camera (x right, y down, z forward) at ``eye`` facing ``target``.
+
+    Args:
+        eye: ``(3,)`` camera centre, metres.
+        target: ``(3,)`` the point on the optical axis.
+        up: ``(3,)`` the world direction that appears up in the image.
+        roll_deg: Rotation of the camera about its optical axis, degrees.
+    """
+    eye = np.asarray(eye, np.float64)
+    z = np.asarray(target, np.float64) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, np.float64))
+    if np.linalg.norm(x) < 1e-9:  # looking along "up": any right vector will do
+        x = np.cross(z, (1.0, 0.0, 0.0) if abs(z[0]) < 0.9 else (0.0, 1.0, 0.0))
+    x /= np.linalg.norm(x)
+    M = np.eye(4)
+    M[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    if roll_deg:
+        M[:3, :3] = M[:3, :3] @ Rotation.from_rotvec([0.0, 0.0, np.radians(roll_deg)]).as_matrix()
+    M[:3, 3] = eye
+    return from_matrix(M)

@@ -1,5 +1,6 @@
 """Rendering for ``r2r2r generate``: the MuJoCo scene, LOD meshes, randomisation, presets."""
 
+from ..geometry import look_at
 from ._preset import PRESETS, Preset
 from ._robot import RobotVisual, robot_visual
 from ._textures import BACKGROUND_TEXTURES, TABLE_TEXTURES, ProceduralTexture
@@ -22,7 +23,6 @@ from .scene import (
     SceneConfig,
     build_scene,
     build_spec,
-    look_at,
     mujoco_to_opencv,
     opencv_to_mujoco,
 )

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import poses
+from ..geometry import look_at, poses
 from ..task.sections import RobotSettings
-from .scene import Pose7, look_at
+from .scene import Pose7
 
 # The wrist camera in the TCP frame (z along the approach, y along the jaw-closing axis):
 # behind and beside the jaws, looking just past the fingertips.

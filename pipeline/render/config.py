@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import R2R2RError
-from ..geometry import poses
+from ..geometry import look_at, poses
 from ..task import Task, Workspace
 from ..task.sections import CameraSettings
 from ._preset import PRESETS
 from ._robot import RobotVisual, robot_visual
 from .lod import lod_mesh, robot_lod, user_cache_dir
-from .scene import MAX_LIGHTS, CameraSpec, PartVisual, Pose7, SceneConfig, look_at
+from .scene import MAX_LIGHTS, CameraSpec, PartVisual, Pose7, SceneConfig
 from .trajectory import Trajectory
 
 TABLE_MARGIN_M = 0.35

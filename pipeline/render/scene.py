@@ -104,24 +104,6 @@ class SceneConfig:
     preset: Preset = PRESETS["default"]
 
 
-def look_at(
-    eye: npt.ArrayLike, target: npt.ArrayLike, up: npt.ArrayLike = (0.0, 0.0, 1.0)
-) -> np.ndarray:
-    """``T_world_cam`` (OpenCV: x right, y down, z forward) of a camera at ``eye`` facing ``target``."""
-    eye = np.asarray(eye, np.float64)
-    z = np.asarray(target, np.float64) - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, np.float64))
-    if np.linalg.norm(x) < 1e-9:  # looking along "up": any right vector will do
-        x = np.cross(z, (1.0, 0.0, 0.0) if abs(z[0]) < 0.9 else (0.0, 1.0, 0.0))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    M = np.eye(4)
-    M[:3, :3] = np.stack([x, y, z], axis=1)
-    M[:3, 3] = eye
-    return poses.from_matrix(M)
-
-
 def opencv_to_mujoco(T_cam: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """An OpenCV camera pose as MuJoCo camera ``(pos (3,), quat wxyz (4,))``."""
     M = poses.as_matrix(T_cam)

@@ -1,4 +1,4 @@
-"""Smooth, human-like motion: minimum-jerk timing, pose blends with a lift arc, look-at cameras."""
+"""Smooth, human-like motion: minimum-jerk timing and pose blends with a lift arc."""
 
 from __future__ import annotations
 
@@ -46,20 +46,6 @@ def blend(
         ).as_quat(scalar_first=True)
     xyz = (1 - s) * T_a[4:] + s * T_b[4:] + np.array([0.0, 0.0, lift * bump])
     return pose(q, xyz)
-
-
-def look_at(eye: npt.ArrayLike, target: npt.ArrayLike, roll_deg: float = 0.0) -> FloatArray:
-    """OpenCV ``T_world_cam`` (7,) at ``eye`` looking at ``target`` (x right, y down, z forward), world z up."""
-    eye = np.asarray(eye, np.float64)
-    z = np.asarray(target, np.float64) - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z], axis=1)
-    if roll_deg:
-        R = R @ Rotation.from_rotvec([0, 0, np.radians(roll_deg)]).as_matrix()
-    return pose(Rotation.from_matrix(R).as_quat(scalar_first=True), eye)
 
 
 def rot_z(deg: float) -> FloatArray:

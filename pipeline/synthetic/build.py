@@ -24,13 +24,12 @@ from typing import Literal
 import numpy as np
 
 from ..errors import R2R2RError
-from ..geometry.poses import compose, invert, transform_points
+from ..geometry.poses import compose, invert, look_at, transform_points
 from ..progress import ProgressFn, report
 from ..task import Task, Workspace
 from ..task.sections.reconstruct import ReconstructSettings, ScaleHint
 from ._hand import HandPose, hand_capsules
 from ._io import save_jpeg, save_json, save_npz, write_video
-from ._motion import look_at
 from ._scene import Environment, SceneRenderer, intrinsics
 from ._tasks import BUILDERS, T_CARRY, T_OPEN, TaskScene
 from ._textures import fabric_texture, wall_texture, wood_texture

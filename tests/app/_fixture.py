@@ -14,25 +14,10 @@ import cv2
 import numpy as np
 import trimesh
 
-from pipeline.geometry.poses import compose, invert, pose
+from pipeline.geometry.poses import compose, invert, look_at, pose
 from pipeline.task import Task, Workspace, inputs_digest, write_manifest
 
 EXTENTS = np.array([[0.06, 0.06, 0.08], [0.10, 0.05, 0.04], [0.04, 0.04, 0.12], [0.05, 0.08, 0.05]])
-
-
-def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """T_world_cam of an OpenCV camera at ``eye`` looking at ``target`` (world z up)."""
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    M = np.eye(4)
-    M[:3, :3] = np.stack([x, y, z], axis=1)
-    M[:3, 3] = eye
-    from pipeline.geometry.poses import from_matrix
-
-    return from_matrix(M)
 
 
 def build_task(

@@ -12,6 +12,7 @@ from pipeline.geometry import (
     compose,
     from_matrix,
     invert,
+    look_at,
     normalize_quat,
     pose,
     rotation_angle_deg,
@@ -85,3 +86,32 @@ def test_zero_quaternion_is_refused() -> None:
     except ValueError:
         return
     raise AssertionError("a zero quaternion must raise")
+
+
+unit = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@settings(deadline=None)
+@given(st.tuples(unit, unit, unit), st.tuples(unit, unit, unit), st.floats(-30.0, 30.0))
+def test_look_at_puts_the_target_on_the_optical_axis(
+    eye: tuple[float, ...], target: tuple[float, ...], roll: float
+) -> None:
+    if np.linalg.norm(np.subtract(target, eye)) < 1e-3:
+        return
+    T = look_at(eye, target)
+    p_cam = transform_points(invert(T), np.asarray(target)[None])[0]
+    assert np.allclose(p_cam[:2], 0.0, atol=1e-9) and p_cam[2] > 0
+    # y (image down) has no component along world up: the horizon is level.
+    y = as_matrix(T)[:3, 1]
+    assert y[2] <= 1e-9
+    # A roll turns the image about the optical axis and nothing else.
+    T_roll = look_at(eye, target, roll_deg=roll)
+    p_roll = transform_points(invert(T_roll), np.asarray(target)[None])[0]
+    assert np.allclose(p_roll[:2], 0.0, atol=1e-9)
+    assert np.isclose(rotation_angle_deg(T[:4], T_roll[:4]), abs(roll), atol=1e-6)
+
+
+def test_look_at_straight_down_still_gives_a_camera() -> None:
+    T = as_matrix(look_at((0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
+    assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    assert np.allclose(T[:3, 2], (0.0, 0.0, -1.0))

@@ -96,7 +96,7 @@ def test_blank_and_frozen_images_are_caught(
 def test_frozen_counts_only_while_the_robot_moves_in_the_cameras_view(
     tmp_path: Path, spec: DatasetSpec, episodes: list[RenderedEpisode]
 ) -> None:
-    from pipeline.render.scene import look_at
+    from pipeline.geometry import look_at
 
     ep = episodes[0]
     frozen = {"front": np.repeat(ep.images["front"][:1], ep.length, axis=0)}

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
+from pipeline.geometry import look_at
 from pipeline.geometry.poses import as_matrix
 from pipeline.reconstruct.meshes import View
 from pipeline.reconstruct.refine import refine_surface, search_range
-from pipeline.render.scene import look_at
 
 K = np.array([[400.0, 0.0, 160.0], [0.0, 400.0, 120.0], [0.0, 0.0, 1.0]])
 

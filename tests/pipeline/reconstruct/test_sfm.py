@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry import look_at
 from pipeline.geometry.poses import as_matrix
 from pipeline.reconstruct.sfm import mirrored_runs
-from pipeline.render.scene import look_at
 
 
 def _orbit(azimuths_deg, radius=0.5, height=0.3) -> np.ndarray:

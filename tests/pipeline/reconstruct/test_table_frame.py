@@ -6,20 +6,9 @@ import numpy as np
 import pytest
 
 from pipeline.errors import R2R2RError
+from pipeline.geometry import as_matrix, look_at
 from pipeline.reconstruct.table_frame import camera_centres, find_table, metric_scale
 from pipeline.task.sections.reconstruct import ScaleHint
-
-
-def _look_at(centre, target):
-    z = target - centre
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z])
-    T[:3, 3] = -T[:3, :3] @ centre
-    return T
 
 
 def _scene(tilt_deg=20.0):
@@ -27,7 +16,9 @@ def _scene(tilt_deg=20.0):
     table = np.c_[rng.uniform(-1, 1, (800, 2)), np.zeros(800)]
     obj = rng.uniform(-0.1, 0.1, (300, 3)) + np.array([0.0, 0.0, 0.15])
     ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    cams = np.stack([_look_at(np.array([np.cos(a), np.sin(a), 0.6]), np.zeros(3)) for a in ang])
+    cams = np.stack(
+        [np.linalg.inv(as_matrix(look_at([np.cos(a), np.sin(a), 0.6], np.zeros(3)))) for a in ang]
+    )  # T_cam_world
     # An arbitrary SfM frame: rotate, scale and shift everything.
     from scipy.spatial.transform import Rotation
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from pipeline.geometry import poses
@@ -15,7 +15,6 @@ from pipeline.render import (
     Scene,
     build_scene,
     load_plan,
-    look_at,
     mujoco_to_opencv,
     opencv_to_mujoco,
     plan_files,
@@ -56,21 +55,6 @@ def test_opencv_mujoco_round_trip(q: tuple[float, ...], t: tuple[float, ...]) ->
     R_mj = poses.as_matrix(poses.pose(quat, pos))[:3, :3]
     assert np.allclose(-R_mj[:, 2], R_cv[:, 2], atol=1e-9)
     assert np.allclose(R_mj[:, 1], -R_cv[:, 1], atol=1e-9)
-
-
-@settings(deadline=None)
-@given(st.tuples(unit, unit, unit), st.tuples(unit, unit, unit))
-def test_look_at_puts_the_target_on_the_optical_axis(
-    eye: tuple[float, ...], target: tuple[float, ...]
-) -> None:
-    if np.linalg.norm(np.subtract(target, eye)) < 1e-3:
-        return
-    T = look_at(eye, target)
-    p_cam = poses.transform_points(poses.invert(T), np.asarray(target)[None])[0]
-    assert np.allclose(p_cam[:2], 0.0, atol=1e-9) and p_cam[2] > 0
-    # y (image down) has no component along world up: the horizon is level.
-    y = poses.as_matrix(T)[:3, 1]
-    assert y[2] <= 1e-9
 
 
 def test_nothing_collides_and_only_the_robot_has_joints(scene: Scene) -> None:
