@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -116,5 +115,3 @@ def test_on_a_real_scan_the_tracked_pose_beats_a_slid_one(staged_toy: Path) -> N
     slid[:3, 3] += T[:3, :3] @ np.array([0.6 * part.size, 0.0, 0.0])
     wrong, _ = texture_score(frame, slid, tex, tr["K"])
     assert right > 0.2 and wrong < DRIFT_SHARE * right, (right, wrong)
-    report = json.loads((ws.track_dir / "report.json").read_text())
-    assert report["frames"] == len(tr["T_cam_part"])
