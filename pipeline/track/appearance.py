@@ -80,6 +80,76 @@ def hand_mask(shape: tuple[int, int], hands_xy: F64) -> npt.NDArray[np.uint8]:
     return mask
 
 
+def usable_pixels(bgr: npt.NDArray[np.uint8], hand: npt.NDArray[np.uint8] | None = None) -> B:
+    """``(H, W)`` pixels a score may use: neither skin-coloured nor inside ``hand``."""
+    skin = cv2.inRange(cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb), SKIN_LO, SKIN_HI)
+    if hand is not None:
+        skin = cv2.bitwise_or(skin, hand)
+    return skin == 0
+
+
+def pose_scores(
+    bgr: npt.NDArray[np.uint8],
+    usable: B,
+    T_cam_part: F64,
+    texture: Texture,
+    K: F64,
+    min_samples: int = MIN_SAMPLES,
+) -> tuple[F64, npt.NDArray[np.int64]]:
+    """:func:`texture_score` of many poses of one part in one frame at once.
+
+    Args:
+        bgr: ``(H, W, 3)`` the frame.
+        usable: ``(H, W)`` :func:`usable_pixels` of the frame.
+        T_cam_part: ``(N, 4, 4)`` the poses.
+        texture: The part's coloured vertices.
+        K: ``(3, 3)`` intrinsics.
+        min_samples: The samples a verdict needs (fewer for a subsampled texture).
+
+    Returns:
+        ``(N,)`` scores (NaN with fewer than ``min_samples`` samples) and ``(N,)`` sample counts.
+    """
+    N = len(T_cam_part)
+    R, t = T_cam_part[:, :3, :3], T_cam_part[:, :3, 3]
+    # Homogeneous pixel coordinates of every vertex in every pose, one (V, N) plane each.
+    A = np.swapaxes(R, 1, 2) @ K.T  # (N, 3, 3): row vector v @ A[n] + (K t[n]) is K (R v + t)
+    uvw = texture.vertices @ A.transpose(1, 2, 0).reshape(3, 3 * N) + (t @ K.T).T.reshape(-1)
+    u, v, depth = uvw[:, :N], uvw[:, N : 2 * N], uvw[:, 2 * N :]
+    # A vertex faces the camera when n.(v + R^T t) < 0, in the part frame.
+    facing = (texture.normals * texture.vertices).sum(axis=1)[
+        :, None
+    ] + texture.normals @ np.einsum("nji,nj->in", R, t)
+    front = (facing < 0) & (depth > 1e-3)
+    z = np.where(front, depth, 1.0)
+    h, w = bgr.shape[:2]
+    x = np.round(u / z).astype(np.int64)
+    y = np.round(v / z).astype(np.int64)
+    inside = front & (x >= 0) & (x < w) & (y >= 0) & (y < h)  # (V, N)
+    n_inside = inside.sum(axis=0)
+    idx = np.where(inside, y * w + x, 0)
+    m = (inside & usable.reshape(-1)[idx]).astype(np.float64)
+    n = m.sum(axis=0)
+    # Zero-mean NCC over RGB from sums, one colour channel at a time.
+    b = texture.colours
+    sb = b.T @ m  # (3, N)
+    var_b = ((b * b).T @ m).sum(axis=0) - (sb * sb).sum(axis=0) / np.maximum(n, 1.0)
+    cov = np.zeros(N)
+    var_a = np.zeros(N)
+    flat = bgr.reshape(-1, 3)
+    for c in range(3):
+        a = np.take(flat[:, 2 - c], idx).astype(np.float64)  # RGB channel c
+        ma = m * a
+        sa = ma.sum(axis=0)
+        cov += b[:, c] @ ma - sa * sb[c] / np.maximum(n, 1.0)
+        var_a += (ma * a).sum(axis=0) - sa * sa / np.maximum(n, 1.0)
+    den = np.sqrt(np.clip(var_a, 0, None) * np.clip(var_b, 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        score = np.where(den > 0, cov / den, np.nan)
+    enough = (n_inside >= min_samples) & (n >= min_samples)
+    samples = np.where(n_inside < min_samples, n_inside, n).astype(np.int64)
+    return np.where(enough, score, np.nan), samples
+
+
 def texture_score(
     bgr: npt.NDArray[np.uint8],
     T_cam_part: F64,
@@ -100,32 +170,8 @@ def texture_score(
         The zero-mean NCC over RGB in [-1, 1] (NaN with fewer than MIN_SAMPLES samples) and
         the number of samples.
     """
-    R, t = T_cam_part[:3, :3], T_cam_part[:3, 3]
-    P = texture.vertices @ R.T + t
-    facing = np.einsum("ij,ij->i", texture.normals @ R.T, P) < 0
-    front = facing & (P[:, 2] > 1e-3)
-    uv = P[front] @ K.T
-    uv = uv[:, :2] / uv[:, 2:3]
-    h, w = bgr.shape[:2]
-    x, y = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
-    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    x, y, colours = x[inside], y[inside], texture.colours[front][inside]
-    if len(x) < MIN_SAMPLES:  # out of view
-        return float("nan"), len(x)
-    pixels = bgr[y, x]
-    ycc = cv2.cvtColor(pixels[None], cv2.COLOR_BGR2YCrCb)[0]
-    off = ~np.all((ycc >= SKIN_LO) & (ycc <= SKIN_HI), axis=1)
-    if hand is not None:
-        off &= hand[y, x] == 0
-    a = pixels[off][:, ::-1].astype(np.float64)  # RGB
-    b = colours[off]
-    n = len(a)
-    if n < MIN_SAMPLES:
-        return float("nan"), n
-    a -= a.mean(0)
-    b -= b.mean(0)
-    den = float(np.sqrt((a**2).sum() * (b**2).sum()))
-    return (float((a * b).sum()) / den if den > 0 else float("nan")), n
+    score, n = pose_scores(bgr, usable_pixels(bgr, hand), T_cam_part[None], texture, K)
+    return float(score[0]), int(n[0])
 
 
 def drifted(

@@ -50,6 +50,8 @@ class Joint:
         residual: RMS distance (m) between the measured child centroid motion and the fitted
             joint's, across the camera's rays (along them a monocular track is weak).
         axis_source: ``fit`` (from the motion alone) or ``hint`` (an axis hint, see the module).
+        values_source: ``flow`` (the origin and values come from the tracked motion) or
+            ``texture`` (from the child's look along the joint, :mod:`.joint_track`).
     """
 
     type: JointType
@@ -58,6 +60,7 @@ class Joint:
     values: F64
     residual: float
     axis_source: Literal["fit", "hint"] = "fit"
+    values_source: Literal["flow", "texture"] = "flow"
 
     @property
     def range(self) -> tuple[float, float]:
@@ -127,8 +130,9 @@ def fit_joint(
     moving = good & ((disp > 0.2 * disp[good].max()) | (angles > 0.2 * angles[good].max()))
     turns = float(np.degrees(np.median(angles[moving]))) >= MIN_REVOLUTE_DEG
     candidates = ([_revolute(M, rv, c, w)] if turns else []) + [_prismatic(M, c, w)]
-    # Model choice on the typical frame, so a few bad frames cannot flip the type.
-    costs = [_median_cost(j, M, c, good, scale) for j in candidates]
+    # Model choice on the typical moving frame, so a few bad frames cannot flip the type; the
+    # frames before and after the motion fit any joint.
+    costs = [_median_cost(j, M, c, moving, scale) for j in candidates]
     best = int(np.argmin(costs))
     joint = candidates[best]
     if axis_hints is not None:

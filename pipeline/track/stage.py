@@ -27,7 +27,7 @@ from ..progress import ProgressFn, report
 from ..task import Task, Workspace, inputs_digest, read_manifest, require_upstream, write_manifest
 from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._raw import RawTrack, raw_key, raw_pass
-from .appearance import drifted, hand_mask, load_texture, texture_score
+from .appearance import Texture, drifted, hand_mask, load_texture, pose_scores, usable_pixels
 from .articulation import Joint, box_axes, constrain, fit_joint
 from .camera import CameraEstimate, estimate_camera
 from .carry import carry_losses
@@ -42,6 +42,7 @@ from .hands import (
     onset_and_stop,
     surface_depth,
 )
+from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
 from .smooth import SmoothedTrack, confidence, low_confidence_segments, smooth_track
 from .video import VideoInfo, iter_frames, probe_video
@@ -55,6 +56,7 @@ STATIC_FRAC = 0.03
 JOINT_FIT_FRAC = 0.08  # a joint whose misfit is under this fraction of the child's size drives it
 DOUBTFUL_SHARE = 0.25  # a part under the confidence threshold in more frames than this is warned of
 CARRIED_CONFIDENCE = 0.45  # posed from the carrying hand: over a gap fill, under the default cut
+CONTACT_SHARE = 0.05  # the child's vertices nearest its parent, where a hinge likely is
 
 
 class TrackWarning(UserWarning):
@@ -138,12 +140,70 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
         if not todo:
             continue
         hand = hand_mask((bgr.shape[0], bgr.shape[1]), kp2d[f]) if kp2d.size else None
+        usable = usable_pixels(bgr, hand)
         for i in todo:
-            scores[i][f], samples[i][f] = texture_score(
-                bgr, raw.T_cam_part[f, i], textures[i], K, hand
-            )
+            s, n = pose_scores(bgr, usable, raw.T_cam_part[f, i][None], textures[i], K)
+            scores[i][f], samples[i][f] = s[0], n[0]
     out = {i: drifted(s, samples[i], raw.measured[:, i]) for i, s in scores.items()}
     return {i: m for i, m in out.items() if m.any()}
+
+
+def _along_joint(
+    info: VideoInfo,
+    scene: SceneModel,
+    T_cam: F64,
+    smoothed: list[SmoothedTrack],
+    joint: Joint,
+    child: PartModel,
+    T_pc_scan: F64,
+    K: F64,
+    kp2d: F64,
+) -> JointTrack | None:
+    """The child tracked along its revolute joint by its texture, or None (see :mod:`.joint_track`)."""
+    if child.render_path is None or child.parent is None:
+        return None
+    texture = load_texture(child.render_path)
+    if texture is None:
+        return None
+    parent = scene.parts[child.parent]
+    return track_on_joint(
+        lambda: iter_frames(info), T_cam[:, parent.index], smoothed[parent.index].valid, joint,
+        T_pc_scan, texture, K, kp2d, child.size, _contact(parent, child, T_pc_scan, texture),
+    )  # fmt: skip
+
+
+def _contact(parent: PartModel, child: PartModel, T_pc_scan: F64, texture: Texture) -> F64 | None:
+    """``(3,)`` where the child touches the parent (parent frame): the centroid of the child's
+    render vertices nearest the parent's (the closest CONTACT_SHARE of them)."""
+    from scipy.spatial import KDTree
+
+    other = load_texture(parent.render_path) if parent.render_path is not None else None
+    if other is None:
+        return None
+    pts = texture.vertices @ T_pc_scan[:3, :3].T + T_pc_scan[:3, 3]
+    d, _ = KDTree(other.vertices).query(pts)
+    near = d <= np.quantile(d, CONTACT_SHARE)
+    return pts[near].mean(axis=0)
+
+
+def _joint_confidence(along: JointTrack) -> tuple[npt.NDArray[np.float32], B]:
+    """Confidence and validity of a child tracked along its joint: its texture score's share of
+    the median where the verdict is clear, decaying from 0.4 away from such frames (as a gap)."""
+    seen = along.seen
+    F = len(seen)
+    ref = float(np.nanmedian(along.score[seen])) if seen.any() else 1.0
+    idx = np.flatnonzero(seen)
+    if len(idx):
+        at = np.clip(np.searchsorted(idx, np.arange(F)), 1, max(len(idx) - 1, 1))
+        gap = np.minimum(
+            np.abs(np.arange(F) - idx[at - 1]),
+            np.abs(np.arange(F) - idx[np.minimum(at, len(idx) - 1)]),
+        )
+    else:
+        gap = np.full(F, F)
+    share = np.clip(np.nan_to_num(along.score, nan=0.0) / max(ref, 1e-6), 0.0, 1.0)
+    conf = np.where(seen, share, 0.4 * np.exp(-gap / 10.0))
+    return conf.astype(np.float32), seen.copy()
 
 
 def _tip_depth(
@@ -409,6 +469,7 @@ def run_track(
 
     # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
     joints: list[tuple[PartModel, PartModel, Joint]] = []
+    on_joint: dict[int, JointTrack] = {}  # children tracked along their joint by texture
     for child in scene.parts:
         if child.parent is None:
             continue
@@ -417,10 +478,16 @@ def run_track(
         w = np.minimum(_weights(raw, child.index), _weights(raw, parent.index))
         hints = _axis_hints(parent)
         joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w, hints)
+        along = None
+        if joint.type == "revolute" and child.index not in pins:
+            along = _along_joint(info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d)
+        if along is not None:
+            joint = along.joint
+            on_joint[child.index] = along
         joints.append((parent, child, joint))
         if (
             joint.type != "fixed"
-            and joint.residual < JOINT_FIT_FRAC * child.size
+            and (along is not None or joint.residual < JOINT_FIT_FRAC * child.size)
             and child.index not in pins
         ):
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
@@ -455,6 +522,10 @@ def run_track(
             carried[:, p.index] & ~final.valid, CARRIED_CONFIDENCE, conf[:, p.index]
         )
         valid[:, p.index] = final.valid | pinned
+        if p.index in on_joint:
+            conf[:, p.index], valid[:, p.index] = _joint_confidence(on_joint[p.index])
+            if bad.get(p.index) is not None:
+                valid[:, p.index] &= ~bad[p.index]
         for a, b in low_confidence_segments(conf[:, p.index], task.track.min_confidence):
             low.append({"part": p.name, "start": a, "stop": b})
         doubtful = float(np.mean(conf[:, p.index] < task.track.min_confidence))
@@ -656,6 +727,7 @@ def _joint_doc(
         "range": [lo, hi],
         "residual_m": j.residual,
         "axis_source": j.axis_source,
+        "values_source": j.values_source,
     }
 
 

@@ -138,3 +138,23 @@ def test_an_axis_far_from_every_hint_is_kept() -> None:
     joint = fit_joint(parents, children, T_pc_scan, axis_hints=box_axes(vertices, np.eye(3)))
     assert joint.axis_source == "fit"
     assert np.degrees(np.arccos(min(1.0, abs(joint.axis @ diagonal)))) < 1.0
+
+
+def test_a_turn_whose_track_runs_off_in_depth_is_still_revolute() -> None:
+    """The faucet handle: still for most of the demo, then turned 60 deg under the hand while
+    its tracked position runs off along the camera's ray (25 cm by the end)."""
+    rng = np.random.default_rng(4)
+    T_cp, T_pc_scan = _setup(rng)
+    a = np.array([0.0, 0.0, 1.0])
+    q = T_pc_scan[:3, 3] + np.array([0.05, 0.0, 0.0])
+    values = np.r_[np.zeros(70), np.linspace(0.0, 1.05, 30), np.full(20, 1.05)]
+    M = np.stack([_T(R, q - R @ q) for R in Rotation.from_rotvec(np.outer(values, a)).as_matrix()])
+    T_cam_child = T_cp[None] @ M @ T_pc_scan
+    rays = T_cam_child[:, :3, 3] / np.linalg.norm(T_cam_child[:, :3, 3], axis=1, keepdims=True)
+    run = np.r_[np.zeros(70), np.linspace(0.0, 0.25, 30), np.full(20, 0.25)]
+    T_cam_child[:, :3, 3] += run[:, None] * rays
+    T_cam_child[:, :3, 3] += rng.normal(0, 3e-4, (120, 3))
+    joint = fit_joint(np.repeat(T_cp[None], 120, axis=0), T_cam_child, T_pc_scan)
+    assert joint.type == "revolute"
+    assert np.degrees(np.arccos(min(1.0, abs(joint.axis @ a)))) < 2.0
+    assert abs(joint.range[1] - 1.05) < 0.05

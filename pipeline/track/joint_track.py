@@ -1,0 +1,308 @@
+"""Render-and-compare tracking of a child part along its revolute joint.
+
+A handle turned by the hand is mostly hidden under the fingers, and the flow
+points left on it ride them: PnP then runs off in depth. On the faucet example
+the handle's pose ended 25 cm deeper and 20 deg tilted, while its turn about
+the hinge stayed within a few degrees. On its joint the handle has one degree
+of freedom, and its own texture fixes it: the :mod:`.appearance` score over
+the joint angle peaks within a grid step of the true angle in every frame,
+under the hand too.
+
+So the axis comes from the joint fit (:mod:`.articulation`), which the
+rotations alone give well. The hinge point, which the drifting translations
+cannot give, comes from the score over a grid of points around the child. The
+angle per frame comes from the score over an angle grid, chosen jointly over
+the video by dynamic programming with a cost on turning, so a frame that shows
+little of the part follows its neighbours.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from .appearance import DRIFT_SHARE, MIN_SAMPLES, Texture, hand_mask, pose_scores, usable_pixels
+from .articulation import Joint
+
+F64 = npt.NDArray[np.float64]
+B = npt.NDArray[np.bool_]
+
+MAX_VERTICES = 2000  # texture points a score uses (every k-th vertex)
+SEARCH_FRAMES = 4  # turned frames the hinge search runs on: the clearest of as many spans
+CHECK_FRAMES = 30  # frames (evenly spread) on which the hinge candidates are compared ...
+CHECK_STEP_DEG = 3.0  # ... over an angle grid this fine
+HINGE_GRID = 7  # hinge points per side of the first grid around the child ...
+HINGE_REACH = 0.5  # ... which spans this share of the child's size either way
+HINGE_STARTS = 3  # the best candidates refined by a pattern search ...
+HINGE_TOL_M = 0.002  # ... down to this step
+SEARCH_SPAN_DEG = 15.0  # in the hinge search, angles this far either side of the fit's
+SEARCH_STEP_DEG = 2.5
+MARGIN_DEG = 15.0  # the angle grid reaches this far beyond the fit's range
+STEP_DEG = 1.5
+TURN_COST = 0.01  # score per degree of turn between frames
+
+
+@dataclass(frozen=True)
+class JointTrack:
+    """A child tracked along its joint by its texture.
+
+    Attributes:
+        joint: The joint, with the hinge point (``origin``) and the per-frame ``values``
+            found from the images; the axis is the fit's.
+        score: ``(F,)`` the texture score at the chosen angle, NaN without a verdict.
+        samples: ``(F,)`` the texture samples each score used.
+        seen: ``(F,)`` frames whose chosen pose scores a clear verdict (at least
+            DRIFT_SHARE of the median score).
+    """
+
+    joint: Joint
+    score: F64
+    samples: npt.NDArray[np.int64]
+    seen: B
+
+
+def _subsampled(texture: Texture) -> Texture:
+    step = max(1, len(texture.vertices) // MAX_VERTICES)
+    return Texture(texture.vertices[::step], texture.normals[::step], texture.colours[::step])
+
+
+def _basis(axis: F64) -> tuple[F64, F64]:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.asarray(np.cross(axis, helper), np.float64)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.asarray(np.cross(axis, e1), np.float64)
+
+
+def _poses(
+    T_cam_parent: F64, joint: Joint, origin: F64, angles: F64, T_parent_child_scan: F64
+) -> F64:
+    """``(N, 4, 4)`` child poses in the camera for joint angles (rad) about ``origin``."""
+    return T_cam_parent @ replace(joint, origin=origin).motion(angles) @ T_parent_child_scan
+
+
+def _clear_share(usable: B, T_cam_child0: F64, K: F64, size: float) -> float:
+    """The share of usable pixels (no hand, no skin) in the square the child may swing over."""
+    x, y, z = K @ T_cam_child0[:3, 3]
+    if z <= 1e-3:
+        return 0.0
+    r = K[0, 0] * size / z
+    h, w = usable.shape
+    x0, x1 = int(max(0, x / z - r)), int(min(w, x / z + r))
+    y0, y1 = int(max(0, y / z - r)), int(min(h, y / z + r))
+    return float(usable[y0:y1, x0:x1].mean()) if x1 > x0 and y1 > y0 else 0.0
+
+
+def _pattern_search(
+    total: Callable[[F64], float], start: F64, value: float, e1: F64, e2: F64, step: float
+) -> tuple[float, F64]:
+    """Hill-climb ``total`` from ``start`` (scoring ``value``) in the plane of ``e1``, ``e2``."""
+    best, q = value, start
+    while step >= HINGE_TOL_M:
+        for d in (e1, -e1, e2, -e2):
+            t = total(q + step * d)
+            if t > best:
+                best, q = t, q + step * d
+                break
+        else:
+            step /= 2
+    return best, q
+
+
+def _best_path(S: F64, step_deg: float) -> npt.NDArray[np.int64]:
+    """Per frame the grid index maximising the summed score minus TURN_COST per degree turned.
+
+    ``S``: ``(F, N)`` scores, NaN without a verdict (no evidence either way).
+    """
+    F, N = S.shape
+    gain = np.nan_to_num(S, nan=0.0)
+    idx = np.arange(N)
+    turn = TURN_COST * step_deg * np.abs(idx[:, None] - idx[None, :])  # (from, to)
+    total = gain[0].copy()
+    back = np.zeros((F, N), np.int64)
+    for f in range(1, F):
+        cand = total[:, None] - turn
+        back[f] = np.argmax(cand, axis=0)
+        total = cand[back[f], idx] + gain[f]
+    path = np.zeros(F, np.int64)
+    path[-1] = int(np.argmax(total))
+    for f in range(F - 1, 0, -1):
+        path[f - 1] = back[f, path[f]]
+    return path
+
+
+def _subgrid(S: F64, path: npt.NDArray[np.int64]) -> F64:
+    """``(F,)`` offsets in grid steps (within ±0.5) of the parabola's peak around each pick."""
+    F, N = S.shape
+    out = np.zeros(F)
+    for f, i in enumerate(path):
+        if 0 < i < N - 1 and np.all(np.isfinite(S[f, i - 1 : i + 2])):
+            a, b, c = S[f, i - 1], S[f, i], S[f, i + 1]
+            den = a - 2 * b + c
+            if den < 0:
+                out[f] = float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+    return out
+
+
+def track_on_joint(
+    frames: Callable[[], Iterable[npt.NDArray[np.uint8]]],
+    T_cam_parent: F64,
+    parent_valid: B,
+    joint: Joint,
+    T_parent_child_scan: F64,
+    texture: Texture,
+    K: F64,
+    hands_xy: F64,
+    size: float,
+    contact: npt.ArrayLike | None = None,
+) -> JointTrack | None:
+    """Track a child along its revolute joint by its texture.
+
+    Args:
+        frames: Called (twice) for the video's frames in order, ``(H, W, 3)`` BGR.
+        T_cam_parent: ``(F, 4, 4)`` the parent's poses.
+        parent_valid: ``(F,)`` frames with a parent pose.
+        joint: The fitted revolute joint (parent frame): its axis is kept, its values
+            seed the hinge search.
+        T_parent_child_scan: ``(4, 4)`` the child in the parent frame at joint value 0.
+        texture: The child's coloured render-mesh vertices (part frame).
+        K: ``(3, 3)`` intrinsics.
+        hands_xy: ``(F, Hh, 21, 2)`` hand keypoints in pixels (NaN unseen); their pixels
+            are left out of the scores.
+        size: The child's size (m), which scales the hinge grid.
+        contact: ``(3,)`` where the child touches the parent (parent frame), a likely hinge
+            point, or None.
+
+    Returns:
+        The track, or None when the joint is not revolute or the texture gives no verdict.
+    """
+    if joint.type != "revolute":
+        return None
+    F = len(T_cam_parent)
+    tex = _subsampled(texture)
+    min_samples = max(20, round(MIN_SAMPLES * len(tex.vertices) / len(texture.vertices)))
+    c = T_parent_child_scan[:3, 3]
+    e1, e2 = _basis(joint.axis)
+    seed = joint.values
+    ok = np.asarray(parent_valid, bool)
+    if not ok.any():
+        return None
+
+    def view(f: int, bgr: npt.NDArray[np.uint8]) -> B:
+        hand = hand_mask((bgr.shape[0], bgr.shape[1]), hands_xy[f]) if hands_xy.size else None
+        return usable_pixels(bgr, hand)
+
+    def scores(
+        f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64
+    ) -> tuple[F64, npt.NDArray[np.int64]]:
+        T = _poses(T_cam_parent[f], joint, origin, angles, T_parent_child_scan)
+        return pose_scores(bgr, usable, T, tex, K, min_samples)
+
+    # 1. The hinge point. Candidates come from a grid, refined by a pattern search on a few
+    # turned frames (the clearest of SEARCH_FRAMES spans); the one that explains the whole
+    # video best (the angle path's summed score on CHECK_FRAMES frames) wins.
+    reach = float(np.abs(seed[ok]).max())
+    turned = ok & (np.abs(seed) > 0.3 * reach) if reach > 0 else np.zeros(F, bool)
+    spans = np.array_split(np.flatnonzero(turned), SEARCH_FRAMES) if turned.any() else []
+    span_of = {int(f): k for k, span in enumerate(spans) for f in span}
+    posed = np.flatnonzero(ok)
+    check = set(
+        posed[np.linspace(0, len(posed) - 1, min(CHECK_FRAMES, len(posed))).astype(int)].tolist()
+    )
+    T_cam_child0 = T_cam_parent @ T_parent_child_scan
+    held: dict[int, tuple[float, int, npt.NDArray[np.uint8], B]] = {}  # span -> clearest frame
+    checked: dict[int, tuple[npt.NDArray[np.uint8], B]] = {}
+    first = int(posed[0])
+    n_ref = 1.0  # the child's samples in the first frame, unturned and (likely) unhidden
+    last = max([*span_of, *check]) if span_of else -1
+    for f, bgr in enumerate(frames() if span_of else ()):
+        if f >= F or f > last:
+            break
+        if not ok[f]:
+            continue
+        usable = view(f, bgr)
+        if f == first:
+            n_ref = max(1.0, float(scores(f, bgr, usable, c, np.zeros(1))[1][0]))
+        if f in check:
+            checked[f] = (bgr, usable)
+        k = span_of.get(f)
+        if k is not None:
+            clear = _clear_share(usable, T_cam_child0[f], K, size)
+            if k not in held or clear > held[k][0]:
+                held[k] = (clear, f, bgr, usable)
+    offsets = np.radians(np.arange(-SEARCH_SPAN_DEG, SEARCH_SPAN_DEG + 1e-9, SEARCH_STEP_DEG))
+
+    def weighted(f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64) -> F64:
+        s, n = scores(f, bgr, usable, origin, angles)
+        return s * np.minimum(1.0, n / n_ref)  # a pose hiding the child explains less of it
+
+    def total(origin: F64) -> float:
+        out = 0.0
+        for _, f, bgr, usable in held.values():
+            s = weighted(f, bgr, usable, origin, seed[f] + offsets)
+            out += float(np.nanmax(s)) if np.isfinite(s).any() else 0.0
+        return out
+
+    lo = float(seed[ok].min()) - np.radians(MARGIN_DEG)
+    hi = float(seed[ok].max()) + np.radians(MARGIN_DEG)
+    coarse_step = np.radians(CHECK_STEP_DEG)
+    coarse = np.arange(np.floor(lo / coarse_step), np.ceil(hi / coarse_step) + 1) * coarse_step
+
+    def explained(origin: F64) -> float:
+        S = np.stack([weighted(f, *checked[f], origin, coarse) for f in sorted(checked)])
+        path = _best_path(S, CHECK_STEP_DEG)
+        turn = TURN_COST * CHECK_STEP_DEG * float(np.abs(np.diff(path)).sum())
+        return float(np.nansum(S[np.arange(len(S)), path])) - turn
+
+    def level(q: F64) -> F64:
+        return c + e1 * (e1 @ (q - c)) + e2 * (e2 @ (q - c))
+
+    # Priors: the fit's hinge point and the contact with the parent, moved along the axis to
+    # the child's level.
+    priors = [level(joint.origin)] + ([level(np.asarray(contact))] if contact is not None else [])
+    origin = priors[-1]
+    if held:
+        spacing = 2 * HINGE_REACH * size / (HINGE_GRID - 1)
+        ticks = (np.arange(HINGE_GRID) - (HINGE_GRID - 1) / 2) * spacing
+        grid = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks]
+        ranked = sorted(((total(q), i) for i, q in enumerate(grid)), reverse=True)
+        starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
+        value = dict((i, t) for t, i in ranked)
+        found = [_pattern_search(total, grid[i], value[i], e1, e2, spacing / 2)[1] for i in starts]
+        origin = max([*found, *priors], key=explained)
+
+    # 2. The angle per frame, over a grid spanning the fit's range, by dynamic programming.
+    # The grid holds 0 (the scan's configuration) exactly.
+    step = np.radians(STEP_DEG)
+    grid = np.arange(np.floor(lo / step), np.ceil(hi / step) + 1) * step
+    S = np.full((F, len(grid)), np.nan)
+    n = np.zeros((F, len(grid)), np.int64)
+    fit_score = np.full(F, np.nan)
+    fitted = T_cam_parent @ joint.motion(seed) @ T_parent_child_scan
+    for f, bgr in enumerate(frames()):
+        if f >= F:
+            break
+        if not ok[f]:
+            continue
+        usable = view(f, bgr)
+        S[f], n[f] = scores(f, bgr, usable, origin, grid)
+        fit_score[f] = pose_scores(bgr, usable, fitted[f][None], tex, K, min_samples)[0][0]
+    if not np.isfinite(S).any():
+        return None
+    path = _best_path(S, STEP_DEG)
+    rows = np.arange(F)
+    values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
+    score, samples = S[rows, path], n[rows, path]
+    finite = np.isfinite(score)
+    ref = float(np.median(score[finite])) if finite.any() else np.nan
+    # The images' angles must fit the frames better than the flow's, or the flow's stay.
+    baseline = float(np.nanmedian(fit_score)) if np.isfinite(fit_score).any() else 0.0
+    if not ref > baseline:
+        return None
+    seen = finite & (np.nan_to_num(score, nan=-np.inf) >= DRIFT_SHARE * ref)
+    refined = replace(joint, origin=origin, values=values, values_source="texture")
+    if abs(values.min()) > abs(values.max()):
+        refined = replace(refined, axis=-refined.axis, values=-values)
+    return JointTrack(refined, score, samples, seen)

@@ -1,0 +1,128 @@
+"""Tracking a child along its revolute joint by its texture: the hinge point and the angles."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.track.appearance import Texture, pose_scores, texture_score, usable_pixels
+from pipeline.track.articulation import Joint
+from pipeline.track.joint_track import track_on_joint
+
+K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+SKIN_BGR = (130, 160, 220)  # inside the tracker's skin range, like a hand
+
+
+def _lever(rng: np.random.Generator) -> Texture:
+    """A 12 x 3 cm plate facing the camera, painted with smooth random colours; its frame sits
+    at the plate's centre."""
+    nx, ny = 240, 60
+    paint = cv2.GaussianBlur(rng.uniform(0, 255, (ny, nx, 3)).astype(np.float32), (0, 0), 3.0)
+    paint = np.clip((paint - paint.mean()) * 4 + 128, 0, 255)
+    x, y = np.meshgrid(np.linspace(-0.06, 0.06, nx), np.linspace(-0.015, 0.015, ny))
+    vertices = np.c_[x.ravel(), y.ravel(), np.zeros(nx * ny)]
+    normals = np.tile([0.0, 0.0, -1.0], (nx * ny, 1))
+    return Texture(vertices, normals, paint.reshape(-1, 3).astype(np.float64))
+
+
+def _T(yaw: float, xyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.0, yaw]))[0]
+    T[:3, 3] = xyz
+    return T
+
+
+def _scene(seed: int) -> dict:
+    """A lever turned 50 deg about a hinge at its left end (the parent frame's z, the optical
+    axis), its far end under a skin-coloured "hand" while it turns."""
+    rng = np.random.default_rng(seed)
+    tex = _lever(rng)
+    T_cam_parent = _T(0.0, np.array([0.0, 0.0, 0.5]))
+    T_pc_scan = _T(0.0, np.array([0.06, 0.0, 0.0]))  # the lever's centre; the hinge at x = 0
+    hinge = np.zeros(3)
+    joint = Joint("revolute", np.array([0.0, 0.0, 1.0]), hinge, np.zeros(1), 0.0)
+    angles = np.r_[np.zeros(12), np.linspace(0.0, np.radians(50), 24), np.full(14, np.radians(50))]
+    F = len(angles)
+    table = np.clip(rng.normal([90, 110, 120], 10, (F, 480, 640, 3)), 0, 255).astype(np.uint8)
+    truth = T_cam_parent[None] @ replace(joint, values=angles).motion(angles) @ T_pc_scan
+    frames, hands = [], np.full((F, 1, 21, 2), np.nan)
+    for f in range(F):
+        img = table[f].copy()
+        P = tex.vertices @ truth[f, :3, :3].T + truth[f, :3, 3]
+        uv = np.round((P @ K.T)[:, :2] / P[:, 2:3]).astype(int)
+        img[uv[:, 1], uv[:, 0]] = tex.colours[:, ::-1].astype(np.uint8)
+        if 12 <= f < 36:  # the hand holds the lever's far end while it turns
+            tip = (K @ (truth[f] @ [0.05, 0.0, 0.0, 1.0])[:3])[:2] / 0.5
+            cv2.circle(img, tuple(int(v) for v in tip), 22, SKIN_BGR, -1)
+            ring = np.linspace(0, 2 * np.pi, 21, endpoint=False)
+            hands[f, 0] = tip + 22 * np.c_[np.cos(ring), np.sin(ring)]
+        frames.append(img)
+    return dict(
+        tex=tex, frames=frames, hands=hands, T_cam_parent=np.repeat(T_cam_parent[None], F, 0),
+        T_pc_scan=T_pc_scan, angles=angles, truth=truth, hinge=hinge, joint=joint, rng=rng,
+    )  # fmt: skip
+
+
+def test_the_hinge_and_the_angles_come_from_the_texture() -> None:
+    s = _scene(0)
+    F = len(s["angles"])
+    # The flow's joint: the right axis, a hinge 4 cm off and angles a few degrees off.
+    seed = s["angles"] + np.radians(s["rng"].normal(0, 3, F))
+    fitted = replace(s["joint"], origin=np.array([0.03, 0.03, 0.0]), values=seed)
+    out = track_on_joint(
+        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
+        s["tex"], K, s["hands"], 0.124,
+    )  # fmt: skip
+    assert out is not None
+    assert np.linalg.norm(out.joint.origin[:2] - s["hinge"][:2]) < 0.004
+    err = np.degrees(np.abs(out.joint.values - s["angles"]))
+    assert np.median(err) < 0.5 and err.max() < 2.0, err.round(2)
+    assert out.seen.mean() > 0.9
+    # Poses from the texture beat the flow's joint in every turned frame.
+    T = s["T_cam_parent"] @ out.joint.motion(out.joint.values) @ s["T_pc_scan"]
+    flow = s["T_cam_parent"] @ fitted.motion(seed) @ s["T_pc_scan"]
+    here = np.linalg.norm(T[:, :3, 3] - s["truth"][:, :3, 3], axis=1)
+    there = np.linalg.norm(flow[:, :3, 3] - s["truth"][:, :3, 3], axis=1)
+    assert here.max() < 0.004 and np.all(here[20:] < there[20:])
+
+
+def test_no_verdict_without_the_part_in_view() -> None:
+    s = _scene(1)
+    F = len(s["angles"])
+    away = s["T_cam_parent"].copy()
+    away[:, 0, 3] = 5.0  # the parent (and so the child) far out of the frame
+    fitted = replace(s["joint"], values=s["angles"])
+    out = track_on_joint(
+        lambda: s["frames"], away, np.ones(F, bool), fitted, s["T_pc_scan"], s["tex"], K,
+        s["hands"], 0.124,
+    )  # fmt: skip
+    assert out is None
+    prismatic = replace(fitted, type="prismatic")
+    on_a_slide = track_on_joint(
+        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), prismatic, s["T_pc_scan"],
+        s["tex"], K, s["hands"], 0.124,
+    )  # fmt: skip
+    assert on_a_slide is None
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    yaw=st.floats(-3.0, 3.0),
+    x=st.floats(-0.1, 0.1),
+    z=st.floats(0.3, 0.9),
+    seed=st.integers(0, 100),
+)
+def test_batched_scores_match_one_at_a_time(yaw: float, x: float, z: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    tex = _lever(rng)
+    frame = np.clip(rng.normal(100, 40, (480, 640, 3)), 0, 255).astype(np.uint8)
+    poses = np.stack([_T(yaw + d, np.array([x, 0.01, z])) for d in (-0.2, 0.0, 0.3)])
+    batch, n = pose_scores(frame, usable_pixels(frame), poses, tex, K)
+    for T, b, m in zip(poses, batch, n, strict=True):
+        one, k = texture_score(frame, T, tex, K)
+        assert k == m
+        assert (np.isnan(one) and np.isnan(b)) or abs(one - b) < 1e-9
