@@ -6,6 +6,7 @@ from .carry import CarrySpan, carry_losses
 from .follow import Observation, Tracker, TrackerSettings
 from .hands import GraspEvent, HandDetection, HandDetector, nearest_part, onset_and_stop
 from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
+from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces, split_by_motion
 from .smooth import SmoothedTrack, SmoothSettings, confidence, low_confidence_segments, smooth_track
 from .stage import TrackResult, TrackWarning, run_track
@@ -19,6 +20,7 @@ __all__ = [
     "HandDetection",
     "HandDetector",
     "Joint",
+    "JointTrack",
     "Matcher",
     "MovingPiece",
     "NothingMovesError",
@@ -48,4 +50,5 @@ __all__ = [
     "smooth_track",
     "solve_pose",
     "split_by_motion",
+    "track_on_joint",
 ]

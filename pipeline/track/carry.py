@@ -192,10 +192,16 @@ def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 |
     if _with_palm(T, nxt, nxt + 1, K, kp2d):
         pause_r[-1] = 0.0
     miss = np.linalg.norm(P[None, :] - P[:, None] - d, axis=2)  # [g, r]
+    travel = float(np.linalg.norm(d))
     cost = miss + PAUSE_FRAMES * (pause_g[:, None] + pause_r[None, :])
     cost[np.tril_indices(n)] = np.inf  # g < r
+    # The best pair among those that pass both gates (else the best pair, which fails them).
+    fits = (miss <= MISS_SHARE * travel + 5.0) & (
+        np.maximum(pause_g[:, None], pause_r[None, :]) <= PAUSE_SHARE * travel
+    )
+    if np.isfinite(cost[fits]).any():
+        cost = np.where(fits, cost, np.inf)
     g, r = (int(i) for i in np.unravel_index(int(np.argmin(cost)), cost.shape))
-    travel = float(np.linalg.norm(d))
     if miss[g, r] > MISS_SHARE * travel + 5.0 or max(pause_g[g], pause_r[r]) > PAUSE_SHARE * travel:
         return None
     path = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]

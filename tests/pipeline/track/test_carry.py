@@ -88,6 +88,22 @@ def test_a_carried_part_follows_the_palm_across_the_loss() -> None:
     assert np.array_equal(out[:LOST], fill[:LOST]) and np.array_equal(out[FOUND:], fill[FOUND:])
 
 
+def test_a_grip_that_slides_is_still_carried_from_its_pauses() -> None:
+    """The palm slides 35 px along the part over the carry, so the pair of frames whose palm
+    displacement matches the part's best lies mid-motion, where the palm is too fast for a
+    drop; the pick and drop at the palm's pauses still pass, and are chosen."""
+    rng = np.random.default_rng(5)
+    truth, fill, kp = _pick_and_place(rng)
+    slide = np.clip((np.arange(F) - PICK) / (DROP - PICK), 0.0, 1.0)[:, None] * [35.0, 0.0]
+    kp[:, 0] += slide[:, None, :]
+    kp[:, 0, [4, 8]] -= slide[:, None, :]  # the fingertips stay on the part
+    out, spans = carry_losses(fill, _valid(), SIZE, kp, K)
+    assert spans == [CarrySpan(part=0, hand=0, start=LOST, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - _uv(truth), axis=1)[LOST:FOUND]
+    err_fill = np.linalg.norm(_uv(fill) - _uv(truth), axis=1)[LOST:FOUND]
+    assert err.max() < 0.5 * err_fill.max(), (err.max(), err_fill.max())
+
+
 def test_a_still_part_under_a_passing_hand_stays_still() -> None:
     rng = np.random.default_rng(1)
     uv = np.tile([300.0, 300.0], (F, 1))
