@@ -32,7 +32,7 @@ JointType = Literal["revolute", "prismatic", "fixed"]
 
 MIN_REVOLUTE_DEG = 5.0
 MIN_PRISMATIC_M = 0.01
-SNAP_DEG = 25.0
+SNAP_DEG = 35.0
 """A fitted axis within this of an axis hint may be replaced by it."""
 SNAP_COST = 1.5
 """... when the hint's median misfit is at most this times the fit's (plus 2 mm)."""
@@ -130,9 +130,10 @@ def fit_joint(
     moving = good & ((disp > 0.2 * disp[good].max()) | (angles > 0.2 * angles[good].max()))
     turns = float(np.degrees(np.median(angles[moving]))) >= MIN_REVOLUTE_DEG
     candidates = ([_revolute(M, rv, c, w)] if turns else []) + [_prismatic(M, c, w)]
-    # Model choice on the typical moving frame, so a few bad frames cannot flip the type; the
-    # frames before and after the motion fit any joint.
-    costs = [_median_cost(j, M, c, moving, scale) for j in candidates]
+    # Model choice on the typical moving frame (so a few bad frames cannot flip the type; the
+    # frames before and after the motion fit any joint), across the camera's rays (along them
+    # a track under the hand runs off).
+    costs = [_median_cost(j, M, c, moving, scale, rays) for j in candidates]
     best = int(np.argmin(costs))
     joint = candidates[best]
     if axis_hints is not None:

@@ -31,14 +31,14 @@ F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
 
 MAX_VERTICES = 2000  # texture points a score uses (every k-th vertex)
-SEARCH_FRAMES = 4  # turned frames the hinge search runs on: the clearest of as many spans
+SEARCH_FRAMES = 6  # turned frames the hinge search runs on: the clearest of as many spans
 CHECK_FRAMES = 30  # frames (evenly spread) on which the hinge candidates are compared ...
 CHECK_STEP_DEG = 3.0  # ... over an angle grid this fine
 HINGE_GRID = 7  # hinge points per side of the first grid around the child ...
 HINGE_REACH = 0.5  # ... which spans this share of the child's size either way
 HINGE_STARTS = 3  # the best candidates refined by a pattern search ...
 HINGE_TOL_M = 0.002  # ... down to this step
-SEARCH_SPAN_DEG = 15.0  # in the hinge search, angles this far either side of the fit's
+SEARCH_SPAN_DEG = 20.0  # in the hinge search, angles this far either side of the fit's
 SEARCH_STEP_DEG = 2.5
 MARGIN_DEG = 15.0  # the angle grid reaches this far beyond the fit's range
 STEP_DEG = 1.5
@@ -266,7 +266,13 @@ def track_on_joint(
     if held:
         spacing = 2 * HINGE_REACH * size / (HINGE_GRID - 1)
         ticks = (np.arange(HINGE_GRID) - (HINGE_GRID - 1) / 2) * spacing
-        grid = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks]
+        fine = (np.arange(5) - 2) * spacing / 3  # and a finer one around the contact
+        near = (
+            [priors[-1] + u * e1 + v * e2 for u in fine for v in fine]
+            if contact is not None
+            else []
+        )
+        grid = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
         ranked = sorted(((total(q), i) for i, q in enumerate(grid)), reverse=True)
         starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
         value = dict((i, t) for t, i in ranked)
