@@ -154,6 +154,7 @@ def evaluate(ws: Workspace) -> dict:
     out: dict = {
         "parts": {},
         "fps": report["fps"],
+        "fps_stage": report["frames"] / report["seconds"] if report["seconds"] else 0.0,
         "fps_cpu": report["frames"] / cpu if cpu else 0.0,
         "camera_source": report["camera_source"],
         "K_source": report.get("K_source"),
@@ -275,7 +276,8 @@ def main() -> int:
         )
         print(
             f"{name:18s} rot med {res['rot_median']:.2f} p95 {res['rot_p95']:.2f} deg | trans med {res['trans_median_pct']:.2f}% | "
-            f"no pose {res['no_pose_pct']:.1f}% | {res['fps']:.1f} fps ({res['fps_cpu']:.1f}/cpu-s) | "
+            f"no pose {res['no_pose_pct']:.1f}% | {res['fps']:.1f} fps ({res['fps_cpu']:.1f}/cpu-s; "
+            f"stage {res['fps_stage']:.1f}) | "
             f"cam {res['camera_source']} K {res['K_source']} | {g} {j}",
             flush=True,
         )
@@ -304,6 +306,7 @@ def main() -> int:
     jtype = all(v["type_ok"] for r in results.values() for v in r["joints"].values())
     fps = min(r["fps"] for r in results.values())
     fps_cpu = min(r["fps_cpu"] for r in results.values())
+    fps_stage = min(r["fps_stage"] for r in results.values())
     print(f"\ntrack benchmark ({args.size}; assets from {source}; worst part or task per figure):")
     if failed:
         print(f"  FAILED tasks (not in the figures): {', '.join(failed)}")
@@ -320,7 +323,10 @@ def main() -> int:
         f"  joint axis error       {max(jerr) if jerr else float('nan'):6.2f} deg   (target <= 3), types right: {jtype}"
     )
     print(
-        f"  speed (wall)           {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; machine shared with other jobs)"
+        f"  speed (wall)           {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; the raw pass; machine shared with other jobs)"
+    )
+    print(
+        f"  speed (wall, stage)    {fps_stage:6.1f} fps    (the whole track stage: raw pass, smoothing, carry, joints, outputs)"
     )
     print(
         f"  speed (CPU time)       {fps_cpu:6.1f} fps    (frames per CPU-second of the raw pass, all threads: a 1-core bound)"

@@ -122,8 +122,8 @@ def pose_scores(
     front = (facing < 0) & (depth > 1e-3)
     z = np.where(front, depth, 1.0)
     h, w = bgr.shape[:2]
-    x = np.round(u / z).astype(np.int64)
-    y = np.round(v / z).astype(np.int64)
+    x = np.rint(u / z).astype(np.int32)
+    y = np.rint(v / z).astype(np.int32)
     inside = front & (x >= 0) & (x < w) & (y >= 0) & (y < h)  # (V, N)
     n_inside = inside.sum(axis=0)
     idx = np.where(inside, y * w + x, 0)
@@ -141,7 +141,7 @@ def pose_scores(
         ma = m * a
         sa = ma.sum(axis=0)
         cov += b[:, c] @ ma - sa * sb[c] / np.maximum(n, 1.0)
-        var_a += (ma * a).sum(axis=0) - sa * sa / np.maximum(n, 1.0)
+        var_a += np.einsum("vn,vn->n", ma, a) - sa * sa / np.maximum(n, 1.0)
     den = np.sqrt(np.clip(var_a, 0, None) * np.clip(var_b, 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         score = np.where(den > 0, cov / den, np.nan)

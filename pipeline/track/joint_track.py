@@ -10,10 +10,15 @@ under the hand too.
 
 So the axis comes from the joint fit (:mod:`.articulation`), which the
 rotations alone give well. The hinge point, which the drifting translations
-cannot give, comes from the score over a grid of points around the child. The
-angle per frame comes from the score over an angle grid, chosen jointly over
-the video by dynamic programming with a cost on turning, so a frame that shows
-little of the part follows its neighbours.
+cannot give, comes from the texture: a grid around the child and a finer one
+around its contact with the parent are scored on a few turned frames (the best
+angle near the fit's, a pose that hides the child under the hand counting for
+less), the best refined by a pattern search; the candidates are then compared
+on frames spread over the whole video, where the true hinge stood out on four
+scans of the faucet when the few frames alone did not. The angle per frame
+comes from the score over an angle grid, chosen jointly over the video by
+dynamic programming with a cost on turning, so a frame that shows little of
+the part follows its neighbours.
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ HINGE_REACH = 0.5  # ... which spans this share of the child's size either way
 HINGE_STARTS = 3  # the best candidates refined by a pattern search ...
 HINGE_TOL_M = 0.002  # ... down to this step
 SEARCH_SPAN_DEG = 20.0  # in the hinge search, angles this far either side of the fit's
-SEARCH_STEP_DEG = 2.5
+SEARCH_STEP_DEG = 4.0
 MARGIN_DEG = 15.0  # the angle grid reaches this far beyond the fit's range
 STEP_DEG = 1.5
 TURN_COST = 0.01  # score per degree of turn between frames
@@ -176,7 +181,8 @@ def track_on_joint(
             point, or None.
 
     Returns:
-        The track, or None when the joint is not revolute or the texture gives no verdict.
+        The track, or None when the joint is not revolute, the texture gives no verdict,
+        or its angles fit the frames no better than the flow's joint does.
     """
     if joint.type != "revolute":
         return None
@@ -274,7 +280,7 @@ def track_on_joint(
         )
         grid = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
         ranked = sorted(((total(q), i) for i, q in enumerate(grid)), reverse=True)
-        starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
+        starts = {i for _, i in ranked[:HINGE_STARTS]} | {len(priors) - 1}  # and the contact
         value = dict((i, t) for t, i in ranked)
         found = [_pattern_search(total, grid[i], value[i], e1, e2, spacing / 2)[1] for i in starts]
         origin = max([*found, *priors], key=explained)
