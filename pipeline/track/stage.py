@@ -193,14 +193,7 @@ def _joint_confidence(along: JointTrack) -> tuple[npt.NDArray[np.float32], B]:
     F = len(seen)
     ref = float(np.nanmedian(along.score[seen])) if seen.any() else 1.0
     idx = np.flatnonzero(seen)
-    if len(idx):
-        at = np.clip(np.searchsorted(idx, np.arange(F)), 1, max(len(idx) - 1, 1))
-        gap = np.minimum(
-            np.abs(np.arange(F) - idx[at - 1]),
-            np.abs(np.arange(F) - idx[np.minimum(at, len(idx) - 1)]),
-        )
-    else:
-        gap = np.full(F, F)
+    gap = np.abs(np.arange(F)[:, None] - idx[None]).min(axis=1) if len(idx) else np.full(F, F)
     share = np.clip(np.nan_to_num(along.score, nan=0.0) / max(ref, 1e-6), 0.0, 1.0)
     conf = np.where(seen, share, 0.4 * np.exp(-gap / 10.0))
     return conf.astype(np.float32), seen.copy()
