@@ -20,6 +20,7 @@ from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation, Slerp
 
 from .hands import INDEX_TIP, THUMB_TIP
+from .smooth import true_runs
 
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
@@ -54,14 +55,6 @@ class CarrySpan:
     hand: int
     start: int
     stop: int
-
-
-def _runs(mask: B) -> list[tuple[int, int]]:
-    """``[start, stop)`` runs of True."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return list(
-        zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
-    )
 
 
 def _on_part(tips_xy: F64, T_cam_part: F64, size: float, K: F64) -> bool:
@@ -140,7 +133,7 @@ def carry_losses(
     out = np.array(T_cam_part, copy=True)
     spans: list[CarrySpan] = []
     seen = np.all(np.isfinite(kp2d), axis=(2, 3))  # (F, H)
-    for a, b in _runs(~valid):
+    for a, b in true_runs(~valid):
         if a == 0 or b == F or b - a < MIN_GAP or not _moved(out[a - 1], out[b], size):
             continue
         best: tuple[int, int] | None = None  # (hand, the frame it is first seen on the part)

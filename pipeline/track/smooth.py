@@ -291,23 +291,22 @@ def confidence(
     return np.clip(c, 0.0, 1.0).astype(np.float32)
 
 
+def true_runs(mask: npt.ArrayLike) -> list[tuple[int, int]]:
+    """``[start, stop)`` runs of True in a ``(F,)`` mask."""
+    edges = np.diff(np.r_[0, np.asarray(mask, bool).astype(np.int8), 0])
+    return list(
+        zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
+    )
+
+
 def low_confidence_segments(
     conf: npt.ArrayLike, threshold: float, *, merge: int = 2
 ) -> list[tuple[int, int]]:
     """Runs ``[start, stop)`` of frames below ``threshold``; runs closer than ``merge`` frames join."""
-    low = np.asarray(conf) < threshold
-    runs: list[list[int]] = []
-    f = 0
-    while f < len(low):
-        if low[f]:
-            g = f
-            while g < len(low) and low[g]:
-                g += 1
-            if runs and f - runs[-1][1] <= merge:
-                runs[-1][1] = g
-            else:
-                runs.append([f, g])
-            f = g
+    runs: list[tuple[int, int]] = []
+    for a, b in true_runs(np.asarray(conf) < threshold):
+        if runs and a - runs[-1][1] <= merge:
+            runs[-1] = (runs[-1][0], b)
         else:
-            f += 1
-    return [(a, b) for a, b in runs]
+            runs.append((a, b))
+    return runs

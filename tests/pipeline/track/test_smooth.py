@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.track.hands import onset_and_stop
-from pipeline.track.smooth import confidence, low_confidence_segments, smooth_track
+from pipeline.track.smooth import confidence, low_confidence_segments, smooth_track, true_runs
 
 
 def _poses(rotvecs: np.ndarray, trans: np.ndarray) -> np.ndarray:
@@ -147,3 +147,17 @@ def test_confidence_and_segments() -> None:
         (1, 6)
     ]
     assert low_confidence_segments(np.ones(5), 0.5) == []
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.booleans(), max_size=40))
+def test_true_runs_cover_the_mask_exactly(bits: list[bool]) -> None:
+    mask = np.array(bits, bool)
+    runs = true_runs(mask)
+    rebuilt = np.zeros(len(mask), bool)
+    for a, b in runs:
+        assert a < b and not rebuilt[a:b].any()
+        rebuilt[a:b] = True
+    assert np.array_equal(rebuilt, mask)
+    # Runs are maximal: the frames either side of each are False.
+    assert all((a == 0 or not mask[a - 1]) and (b == len(mask) or not mask[b]) for a, b in runs)
