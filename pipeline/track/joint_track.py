@@ -162,6 +162,7 @@ def track_on_joint(
     hands_xy: F64,
     size: float,
     contact: npt.ArrayLike | None = None,
+    ignore: B | None = None,
 ) -> JointTrack | None:
     """Track a child along its revolute joint by its texture.
 
@@ -179,6 +180,8 @@ def track_on_joint(
         size: The child's size (m), which scales the hinge grid.
         contact: ``(3,)`` where the child touches the parent (parent frame), a likely hinge
             point, or None.
+        ignore: ``(F,)`` frames whose image is no evidence (marked bad by the user): their
+            angles follow their neighbours'.
 
     Returns:
         The track, or None when the joint is not revolute, the texture gives no verdict,
@@ -193,6 +196,8 @@ def track_on_joint(
     e1, e2 = _basis(joint.axis)
     seed = joint.values
     ok = np.asarray(parent_valid, bool)
+    if ignore is not None:
+        ok = ok & ~np.asarray(ignore, bool)
     if not ok.any():
         return None
 
@@ -308,6 +313,9 @@ def track_on_joint(
     values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
     score, samples = S[rows, path], n[rows, path]
     finite = np.isfinite(score)
+    if finite.any() and not finite.all():  # frames without a verdict: between their neighbours
+        known = np.flatnonzero(finite)
+        values = np.interp(rows, known, values[known])
     ref = float(np.median(score[finite])) if finite.any() else np.nan
     # The images' angles must fit the frames better than the flow's, or the flow's stay.
     baseline = float(np.nanmedian(fit_score)) if np.isfinite(fit_score).any() else 0.0

@@ -158,8 +158,10 @@ def _along_joint(
     T_pc_scan: F64,
     K: F64,
     kp2d: F64,
+    bad: B | None,
 ) -> JointTrack | None:
-    """The child tracked along its revolute joint by its texture, or None (see :mod:`.joint_track`)."""
+    """The child tracked along its revolute joint by its texture, or None (see :mod:`.joint_track`);
+    frames marked ``bad`` are no evidence."""
     if child.render_path is None or child.parent is None:
         return None
     texture = load_texture(child.render_path)
@@ -168,7 +170,7 @@ def _along_joint(
     parent = scene.parts[child.parent]
     return track_on_joint(
         lambda: iter_frames(info), T_cam[:, parent.index], smoothed[parent.index].valid, joint,
-        T_pc_scan, texture, K, kp2d, child.size, _contact(parent, child, T_pc_scan, texture),
+        T_pc_scan, texture, K, kp2d, child.size, _contact(parent, child, T_pc_scan, texture), bad,
     )  # fmt: skip
 
 
@@ -473,7 +475,9 @@ def run_track(
         joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w, hints)
         along = None
         if joint.type == "revolute" and child.index not in pins:
-            along = _along_joint(info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d)
+            along = _along_joint(
+                info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d, bad.get(child.index)
+            )
         if along is not None:
             joint = along.joint
             on_joint[child.index] = along

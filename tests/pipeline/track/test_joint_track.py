@@ -90,6 +90,35 @@ def test_the_hinge_and_the_angles_come_from_the_texture() -> None:
     assert here.max() < 0.004 and np.all(here[20:] < there[20:])
 
 
+def test_frames_marked_bad_are_no_evidence() -> None:
+    """Frames 18-25 show the lever 25 deg off (a bad stretch of video); marked bad, their
+    angles come from their neighbours."""
+    s = _scene(2)
+    F = len(s["angles"])
+    wrong = s["angles"] + np.radians(25.0)
+    T_wrong = s["T_cam_parent"] @ s["joint"].motion(wrong) @ s["T_pc_scan"]
+    frames = list(s["frames"])
+    for f in range(18, 26):
+        img = np.clip(s["rng"].normal([90, 110, 120], 10, (480, 640, 3)), 0, 255).astype(np.uint8)
+        P = s["tex"].vertices @ T_wrong[f, :3, :3].T + T_wrong[f, :3, 3]
+        uv = np.round((P @ K.T)[:, :2] / P[:, 2:3]).astype(int)
+        img[uv[:, 1], uv[:, 0]] = s["tex"].colours[:, ::-1].astype(np.uint8)
+        frames[f] = img
+    seed = s["angles"] + np.radians(s["rng"].normal(0, 3, F))
+    fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
+    bad = np.zeros(F, bool)
+    bad[18:26] = True
+    args = (s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"], s["tex"], K)
+    trusted = track_on_joint(lambda: frames, *args, s["hands"], 0.124, s["hinge"])
+    marked = track_on_joint(lambda: frames, *args, s["hands"], 0.124, s["hinge"], bad)
+    assert trusted is not None and marked is not None
+    off_trusted = np.degrees(np.abs(trusted.joint.values - s["angles"]))[18:26]
+    off_marked = np.degrees(np.abs(marked.joint.values - s["angles"]))[18:26]
+    assert off_trusted.max() > 10.0  # the bad frames pull the angle off
+    assert off_marked.max() < 1.0, off_marked.round(2)
+    assert not marked.seen[18:26].any()
+
+
 def test_no_verdict_without_the_part_in_view() -> None:
     s = _scene(1)
     F = len(s["angles"])
