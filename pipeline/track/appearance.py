@@ -116,9 +116,8 @@ def pose_scores(
     uvw = texture.vertices @ A.transpose(1, 2, 0).reshape(3, 3 * N) + (t @ K.T).T.reshape(-1)
     u, v, depth = uvw[:, :N], uvw[:, N : 2 * N], uvw[:, 2 * N :]
     # A vertex faces the camera when n.(v + R^T t) < 0, in the part frame.
-    facing = (texture.normals * texture.vertices).sum(axis=1)[
-        :, None
-    ] + texture.normals @ np.einsum("nji,nj->in", R, t)
+    Rt_t = np.einsum("nji,nj->in", R, t)  # (3, N)
+    facing = (texture.normals * texture.vertices).sum(axis=1)[:, None] + texture.normals @ Rt_t
     front = (facing < 0) & (depth > 1e-3)
     z = np.where(front, depth, 1.0)
     h, w = bgr.shape[:2]

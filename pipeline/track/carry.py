@@ -158,8 +158,9 @@ def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 |
     """Poses for frames ``last + 1 .. nxt - 1``: still, then carried by the hand, then still.
 
     ``last`` and ``nxt`` are the frames the part is seen in either side of the loss. The
-    hand picks the part up at frame ``g`` and puts it down at ``r``: the pair whose palm
-    displacement in the image best matches the part's, at frames the palm is slow (a hand
+    hand picks the part up at frame ``g`` and puts it down at ``r``: of the pairs that pass
+    both gates, the one whose palm displacement in the image best matches the part's, at
+    frames the palm is slow (a hand
     pauses to close and to open; an end where the part is seen moving with the palm needs
     no pause: the part is in the hand there). In between, the part's image keeps its
     offset from the palm's centroid (what is left at ``r`` spread over the carry); its
