@@ -283,11 +283,14 @@ def track_on_joint(
             if contact is not None
             else []
         )
-        grid = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
-        ranked = sorted(((total(q), i) for i, q in enumerate(grid)), reverse=True)
-        starts = {i for _, i in ranked[:HINGE_STARTS]} | {len(priors) - 1}  # and the contact
-        value = dict((i, t) for t, i in ranked)
-        found = [_pattern_search(total, grid[i], value[i], e1, e2, spacing / 2)[1] for i in starts]
+        hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
+        ranked = sorted(((total(q), i) for i, q in enumerate(hinges)), reverse=True)
+        # The best few, and the last prior (the contact, when there is one).
+        starts = {i for _, i in ranked[:HINGE_STARTS]} | {len(priors) - 1}
+        value = {i: t for t, i in ranked}
+        found = [
+            _pattern_search(total, hinges[i], value[i], e1, e2, spacing / 2)[1] for i in starts
+        ]
         origin = max([*found, *priors], key=explained)
 
     # 2. The angle per frame, over a grid spanning the fit's range, by dynamic programming.

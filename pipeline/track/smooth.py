@@ -243,11 +243,7 @@ def smooth_track(
         q[f] = R[int(f)].as_quat()
         ts[f] = t[f]
     # Only frames near kept measurements may use the fit; the rest are bridged.
-    idx = np.flatnonzero(keep)
-    if len(idx):
-        dist = np.abs(np.arange(F)[:, None] - idx[None, :]).min(axis=1)
-    else:
-        dist = np.full(F, F, dtype=np.int64)
+    dist = frames_to_nearest(keep)
     have &= dist <= max(1, s.half_window // 2)
     q, ts = _bridge(q, ts, have, size)
     out = np.tile(np.eye(4), (F, 1, 1))
@@ -262,8 +258,22 @@ def smooth_track(
         outlier=measured & ~keep,
         rot_dev_deg=rot_dev,
         trans_dev=trans_dev,
-        gap=dist.astype(np.int64),
+        gap=dist,
     )
+
+
+def frames_to_nearest(mask: npt.ArrayLike) -> npt.NDArray[np.int64]:
+    """``(F,)`` frames from each frame to the nearest True one (0 on True; F when none is)."""
+    m = np.asarray(mask, bool)
+    idx = np.flatnonzero(m)
+    if not len(idx):
+        return np.full(len(m), len(m), dtype=np.int64)
+    return np.abs(np.arange(len(m))[:, None] - idx[None, :]).min(axis=1).astype(np.int64)
+
+
+def gap_confidence(gap: npt.ArrayLike) -> F64:
+    """Confidence of a frame ``gap`` frames from the nearest measurement: 0.4, decaying."""
+    return 0.4 * np.exp(-np.asarray(gap, np.float64) / 10.0)
 
 
 def confidence(
@@ -285,7 +295,7 @@ def confidence(
     dr = np.nan_to_num(track.rot_dev_deg, nan=0.0)
     dt = np.nan_to_num(track.trans_dev, nan=0.0) / max(0.01 * size, 1e-4)
     c_agree = np.exp(-0.5 * ((dr / 2.0) ** 2 + dt**2))
-    c = np.where(track.valid, c_inl * c_err * c_agree, 0.4 * np.exp(-track.gap / 10.0))
+    c = np.where(track.valid, c_inl * c_err * c_agree, gap_confidence(track.gap))
     if pinned is not None:
         c = np.where(pinned, 1.0, c)
     return np.clip(c, 0.0, 1.0).astype(np.float32)

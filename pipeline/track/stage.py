@@ -44,7 +44,14 @@ from .hands import (
 )
 from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
-from .smooth import SmoothedTrack, confidence, low_confidence_segments, smooth_track
+from .smooth import (
+    SmoothedTrack,
+    confidence,
+    frames_to_nearest,
+    gap_confidence,
+    low_confidence_segments,
+    smooth_track,
+)
 from .video import VideoInfo, iter_frames, probe_video
 
 F64 = npt.NDArray[np.float64]
@@ -192,12 +199,9 @@ def _joint_confidence(along: JointTrack) -> tuple[npt.NDArray[np.float32], B]:
     """Confidence and validity of a child tracked along its joint: its texture score's share of
     the median where the verdict is clear, decaying from 0.4 away from such frames (as a gap)."""
     seen = along.seen
-    F = len(seen)
     ref = float(np.nanmedian(along.score[seen])) if seen.any() else 1.0
-    idx = np.flatnonzero(seen)
-    gap = np.abs(np.arange(F)[:, None] - idx[None]).min(axis=1) if len(idx) else np.full(F, F)
     share = np.clip(np.nan_to_num(along.score, nan=0.0) / max(ref, 1e-6), 0.0, 1.0)
-    conf = np.where(seen, share, 0.4 * np.exp(-gap / 10.0))
+    conf = np.where(seen, share, gap_confidence(frames_to_nearest(seen)))
     return conf.astype(np.float32), seen.copy()
 
 

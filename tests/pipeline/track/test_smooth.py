@@ -8,7 +8,13 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.track.hands import onset_and_stop
-from pipeline.track.smooth import confidence, low_confidence_segments, smooth_track, true_runs
+from pipeline.track.smooth import (
+    confidence,
+    frames_to_nearest,
+    low_confidence_segments,
+    smooth_track,
+    true_runs,
+)
 
 
 def _poses(rotvecs: np.ndarray, trans: np.ndarray) -> np.ndarray:
@@ -161,3 +167,13 @@ def test_true_runs_cover_the_mask_exactly(bits: list[bool]) -> None:
     assert np.array_equal(rebuilt, mask)
     # Runs are maximal: the frames either side of each are False.
     assert all((a == 0 or not mask[a - 1]) and (b == len(mask) or not mask[b]) for a, b in runs)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.booleans(), min_size=1, max_size=40))
+def test_frames_to_nearest_is_the_distance_to_the_closest_true_frame(bits: list[bool]) -> None:
+    mask = np.array(bits, bool)
+    dist = frames_to_nearest(mask)
+    for f in range(len(mask)):
+        near = [abs(f - g) for g in np.flatnonzero(mask)]
+        assert dist[f] == (min(near) if near else len(mask))
