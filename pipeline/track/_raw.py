@@ -11,6 +11,7 @@ import hashlib
 import threading
 import time
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +34,9 @@ BACK_MAX_MB = 200
 """Memory for the frames kept to track a part back from where it is found again (a longer
 loss is tracked back over its last ones): 170 frames at 640x480, 25 at 1920x1080."""
 
+
+HANDS_AHEAD = 4
+"""Frames queued for hand detection at most (each holds its colour frame)."""
 
 RNG_SEED = 0
 """Seed of OpenCV's RNG for a raw pass (RANSAC samples), so that a track is reproducible."""
@@ -181,6 +185,15 @@ def raw_pass(
     K = cal.K
     tracker = Tracker(scene, K, settings, T_cam_world=cal.table)
     detector = HandDetector(max_hands=max_hands)
+    # MediaPipe runs in its own thread, beside the tracking (its graph releases the GIL):
+    # one frame's hands are found while the next frames' parts are tracked.
+    hand_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="r2r2r-hands")
+    pending: deque[tuple[int, Future[tuple[list[HandDetection], float]]]] = deque()
+
+    def hands_of(bgr: npt.NDArray[np.uint8]) -> tuple[list[HandDetection], float]:
+        th = time.perf_counter()
+        return detector.detect(bgr), time.perf_counter() - th
+
     P = len(scene.parts)
     Ts: list[F64] = []
     measured: list[list[bool]] = []
@@ -188,6 +201,16 @@ def raw_pass(
     err: list[list[float]] = []
     hand_rows: list[tuple[int, HandDetection]] = []
     hand_s = 0.0
+
+    def collect(ahead: int) -> None:
+        """Take the finished hand detections in order, waiting while more than ``ahead`` are queued."""
+        nonlocal hand_s
+        while pending and (pending[0][1].done() or len(pending) > ahead):
+            fh, job = pending.popleft()
+            found, dt = job.result()
+            hand_rows.extend((fh, d) for d in found)
+            hand_s += dt
+
     total = max(info.frames, 1)
     f = -1
     kept: deque[tuple[int, npt.NDArray[np.uint8], npt.NDArray[np.uint8]]] | None = None
@@ -237,12 +260,15 @@ def raw_pass(
             else:
                 kept.clear()
             if f % hands_every == 0:
-                th = time.perf_counter()
-                hand_rows += [(f, d) for d in detector.detect(bgr)]
-                hand_s += time.perf_counter() - th
+                pending.append((f, hand_pool.submit(hands_of, bgr)))
+            collect(HANDS_AHEAD)
             if f % 10 == 0:
                 report(progress, "track", f + 1, total, "tracking parts and hands")
+        collect(0)
     finally:
+        for _, job in pending:
+            job.cancel()
+        hand_pool.shutdown(wait=True)
         detector.close()
     F = f + 1
     # Hand detection steps must cover the last frame for interpolation bookkeeping.

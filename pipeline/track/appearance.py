@@ -111,36 +111,41 @@ def pose_scores(
     """
     N = len(T_cam_part)
     R, t = T_cam_part[:, :3, :3], T_cam_part[:, :3, 3]
-    # Homogeneous pixel coordinates of every vertex in every pose, one (V, N) plane each.
-    A = np.swapaxes(R, 1, 2) @ K.T  # (N, 3, 3): row vector v @ A[n] + (K t[n]) is K (R v + t)
-    uvw = texture.vertices @ A.transpose(1, 2, 0).reshape(3, 3 * N) + (t @ K.T).T.reshape(-1)
-    u, v, depth = uvw[:, :N], uvw[:, N : 2 * N], uvw[:, 2 * N :]
+    # Homogeneous pixel coordinates of every vertex in every pose, one (V, N) plane each, in
+    # float32 (a thousandth of a pixel; half the memory traffic of these (V, 3N) planes).
+    A = (
+        (np.swapaxes(R, 1, 2) @ K.T).transpose(1, 2, 0).reshape(3, 3 * N)
+    )  # v @ A + K t = K (R v + t)
+    uvw = texture.vertices.astype(np.float32) @ A.astype(np.float32)
+    uvw += (t @ K.T).T.reshape(-1).astype(np.float32)
     # A vertex faces the camera when n.(v + R^T t) < 0, in the part frame.
-    Rt_t = np.einsum("nji,nj->in", R, t)  # (3, N)
-    facing = (texture.normals * texture.vertices).sum(axis=1)[:, None] + texture.normals @ Rt_t
-    front = (facing < 0) & (depth > 1e-3)
-    z = np.where(front, depth, 1.0)
+    facing = texture.normals.astype(np.float32) @ np.einsum("nji,nj->in", R, t).astype(np.float32)
+    facing += (texture.normals * texture.vertices).sum(axis=1).astype(np.float32)[:, None]
+    depth = uvw[:, 2 * N :]
+    vi, ni = np.nonzero((facing < 0) & (depth > 1e-3))  # (vertex, pose) pairs in front
+    z = depth[vi, ni]
+    x = np.rint(uvw[vi, ni] / z).astype(np.int32)
+    y = np.rint(uvw[vi, ni + N] / z).astype(np.int32)
     h, w = bgr.shape[:2]
-    x = np.rint(u / z).astype(np.int32)
-    y = np.rint(v / z).astype(np.int32)
-    inside = front & (x >= 0) & (x < w) & (y >= 0) & (y < h)  # (V, N)
-    n_inside = inside.sum(axis=0)
-    idx = np.where(inside, y * w + x, 0)
-    m = (inside & usable.reshape(-1)[idx]).astype(np.float64)
-    n = m.sum(axis=0)
-    # Zero-mean NCC over RGB from sums, one colour channel at a time.
-    b = texture.colours
-    sb = b.T @ m  # (3, N)
-    var_b = ((b * b).T @ m).sum(axis=0) - (sb * sb).sum(axis=0) / np.maximum(n, 1.0)
-    cov = np.zeros(N)
-    var_a = np.zeros(N)
-    flat = bgr.reshape(-1, 3)
-    for c in range(3):
-        a = np.take(flat[:, 2 - c], idx).astype(np.float64)  # RGB channel c
-        ma = m * a
-        sa = ma.sum(axis=0)
-        cov += b[:, c] @ ma - sa * sb[c] / np.maximum(n, 1.0)
-        var_a += np.einsum("vn,vn->n", ma, a) - sa * sa / np.maximum(n, 1.0)
+    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    vi, ni, pix = vi[inside], ni[inside], y[inside] * w + x[inside]
+    n_inside = np.bincount(ni, minlength=N)
+    keep = usable.reshape(-1)[pix]
+    vi, ni, pix = vi[keep], ni[keep], pix[keep]
+    # Zero-mean NCC over RGB from per-pose sums of the kept samples.
+    n = np.bincount(ni, minlength=N).astype(np.float64)
+    a = bgr.reshape(-1, 3)[pix][:, ::-1].astype(np.float64)  # frame RGB
+    b = texture.colours[vi]
+
+    def sums(x: F64) -> F64:
+        return np.asarray(np.bincount(ni, x, N), np.float64)
+
+    sa = np.stack([sums(a[:, c]) for c in range(3)])
+    sb = np.stack([sums(b[:, c]) for c in range(3)])
+    m = np.maximum(n, 1.0)
+    cov = sums((a * b).sum(axis=1)) - (sa * sb).sum(axis=0) / m
+    var_a = sums((a * a).sum(axis=1)) - (sa * sa).sum(axis=0) / m
+    var_b = sums((b * b).sum(axis=1)) - (sb * sb).sum(axis=0) / m
     den = np.sqrt(np.clip(var_a, 0, None) * np.clip(var_b, 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         score = np.where(den > 0, cov / den, np.nan)

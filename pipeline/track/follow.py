@@ -503,15 +503,17 @@ class Tracker:
     def _search_due(self, i: int) -> bool:
         """Whether part ``i`` gets a full-frame search now.
 
-        A part found before is searched whenever it is wanted. One never found yet (a
-        spurious part of the scan, or one out of view) is searched on a back-off, doubling
-        every 10 frames up to every ``NEVER_FOUND_MAX_EVERY`` frames: its hopeless RANSAC
-        over the whole frame's matches was most of the time of a scene with such parts.
+        Searches back off over a loss, doubling every 10 frames: a part found before up to
+        every ``8 * redetect_every`` frames (a carried mug hidden in the hand was searched
+        for on every re-anchor, a fifth of the demo's frames, each a full-frame SIFT; the
+        frames a late find misses are tracked back from it), one never found yet (a
+        spurious part of the scan, or one out of view) up to every
+        ``NEVER_FOUND_MAX_EVERY`` frames: its hopeless RANSAC over the whole frame's
+        matches was most of the time of a scene with such parts.
         """
         t = self.tracks[i]
-        if t.found:
-            return True
-        return self.frame - t.searched >= self._back_off(t.lost, NEVER_FOUND_MAX_EVERY)
+        most = 8 * self.settings.redetect_every if t.found else NEVER_FOUND_MAX_EVERY
+        return self.frame - t.searched >= self._back_off(t.lost, most)
 
     def _back_off(self, lost: int, max_every: int) -> int:
         """``redetect_every`` frames, doubling every 10 frames of a loss, at most ``max_every``."""

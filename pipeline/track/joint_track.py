@@ -25,10 +25,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
+from itertools import islice
 
 import numpy as np
 import numpy.typing as npt
 
+from ._parallel import frame_pool, ordered_map
 from .appearance import DRIFT_SHARE, MIN_SAMPLES, Texture, hand_mask, pose_scores, usable_pixels
 from .articulation import Joint
 
@@ -201,131 +203,150 @@ def track_on_joint(
     if not ok.any():
         return None
 
-    def view(f: int, bgr: npt.NDArray[np.uint8]) -> B:
-        hand = hand_mask((bgr.shape[0], bgr.shape[1]), hands_xy[f]) if hands_xy.size else None
-        return usable_pixels(bgr, hand)
+    with frame_pool() as pool:
 
-    def scores(
-        f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64
-    ) -> tuple[F64, npt.NDArray[np.int64]]:
-        T = _poses(T_cam_parent[f], joint, origin, angles, T_parent_child_scan)
-        return pose_scores(bgr, usable, T, tex, K, min_samples)
+        def view(f: int, bgr: npt.NDArray[np.uint8]) -> B:
+            hand = hand_mask((bgr.shape[0], bgr.shape[1]), hands_xy[f]) if hands_xy.size else None
+            return usable_pixels(bgr, hand)
 
-    # 1. The hinge point. Candidates come from a grid, refined by a pattern search on a few
-    # turned frames (the clearest of SEARCH_FRAMES spans); the one that explains the whole
-    # video best (the angle path's summed score on CHECK_FRAMES frames) wins.
-    reach = float(np.abs(seed[ok]).max())
-    turned = ok & (np.abs(seed) > 0.3 * reach) if reach > 0 else np.zeros(F, bool)
-    spans = np.array_split(np.flatnonzero(turned), SEARCH_FRAMES) if turned.any() else []
-    span_of = {int(f): k for k, span in enumerate(spans) for f in span}
-    posed = np.flatnonzero(ok)
-    check = set(
-        posed[np.linspace(0, len(posed) - 1, min(CHECK_FRAMES, len(posed))).astype(int)].tolist()
-    )
-    T_cam_child0 = T_cam_parent @ T_parent_child_scan
-    held: dict[int, tuple[float, int, npt.NDArray[np.uint8], B]] = {}  # span -> clearest frame
-    checked: dict[int, tuple[npt.NDArray[np.uint8], B]] = {}
-    first = int(posed[0])
-    n_ref = 1.0  # the child's samples in the first frame, unturned and (likely) unhidden
-    last = max([*span_of, *check]) if span_of else -1
-    for f, bgr in enumerate(frames() if span_of else ()):
-        if f >= F or f > last:
-            break
-        if not ok[f]:
-            continue
-        usable = view(f, bgr)
-        if f == first:
-            n_ref = max(1.0, float(scores(f, bgr, usable, c, np.zeros(1))[1][0]))
-        if f in check:
-            checked[f] = (bgr, usable)
-        k = span_of.get(f)
-        if k is not None:
-            clear = _clear_share(usable, T_cam_child0[f], K, size)
-            if k not in held or clear > held[k][0]:
-                held[k] = (clear, f, bgr, usable)
-    offsets = np.radians(np.arange(-SEARCH_SPAN_DEG, SEARCH_SPAN_DEG + 1e-9, SEARCH_STEP_DEG))
+        def scores(
+            f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64
+        ) -> tuple[F64, npt.NDArray[np.int64]]:
+            T = _poses(T_cam_parent[f], joint, origin, angles, T_parent_child_scan)
+            return pose_scores(bgr, usable, T, tex, K, min_samples)
 
-    def weighted(f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64) -> F64:
-        s, n = scores(f, bgr, usable, origin, angles)
-        return s * np.minimum(1.0, n / n_ref)  # a pose hiding the child explains less of it
+        def viewed(
+            item: tuple[int, npt.NDArray[np.uint8]],
+        ) -> tuple[int, npt.NDArray[np.uint8], B | None]:
+            f, bgr = item
+            return f, bgr, (view(f, bgr) if f < F and ok[f] else None)
 
-    def total(origin: F64) -> float:
-        out = 0.0
-        for _, f, bgr, usable in held.values():
-            s = weighted(f, bgr, usable, origin, seed[f] + offsets)
-            out += float(np.nanmax(s)) if np.isfinite(s).any() else 0.0
-        return out
-
-    lo = float(seed[ok].min()) - np.radians(MARGIN_DEG)
-    hi = float(seed[ok].max()) + np.radians(MARGIN_DEG)
-    coarse_step = np.radians(CHECK_STEP_DEG)
-    coarse = np.arange(np.floor(lo / coarse_step), np.ceil(hi / coarse_step) + 1) * coarse_step
-
-    def explained(origin: F64) -> float:
-        S = np.stack([weighted(f, *checked[f], origin, coarse) for f in sorted(checked)])
-        path = _best_path(S, CHECK_STEP_DEG)
-        turn = TURN_COST * CHECK_STEP_DEG * float(np.abs(np.diff(path)).sum())
-        return float(np.nansum(S[np.arange(len(S)), path])) - turn
-
-    def level(q: F64) -> F64:
-        return c + e1 * (e1 @ (q - c)) + e2 * (e2 @ (q - c))
-
-    # Priors: the fit's hinge point and the contact with the parent, moved along the axis to
-    # the child's level.
-    priors = [level(joint.origin)] + ([level(np.asarray(contact))] if contact is not None else [])
-    origin = priors[-1]
-    if held:
-        spacing = 2 * HINGE_REACH * size / (HINGE_GRID - 1)
-        ticks = (np.arange(HINGE_GRID) - (HINGE_GRID - 1) / 2) * spacing
-        fine = (np.arange(5) - 2) * spacing / 3  # and a finer one around the contact
-        near = (
-            [priors[-1] + u * e1 + v * e2 for u in fine for v in fine]
-            if contact is not None
-            else []
+        # 1. The hinge point. Candidates come from a grid, refined by a pattern search on a few
+        # turned frames (the clearest of SEARCH_FRAMES spans); the one that explains the whole
+        # video best (the angle path's summed score on CHECK_FRAMES frames) wins.
+        reach = float(np.abs(seed[ok]).max())
+        turned = ok & (np.abs(seed) > 0.3 * reach) if reach > 0 else np.zeros(F, bool)
+        spans = np.array_split(np.flatnonzero(turned), SEARCH_FRAMES) if turned.any() else []
+        span_of = {int(f): k for k, span in enumerate(spans) for f in span}
+        posed = np.flatnonzero(ok)
+        check = set(
+            posed[
+                np.linspace(0, len(posed) - 1, min(CHECK_FRAMES, len(posed))).astype(int)
+            ].tolist()
         )
-        hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
-        ranked = sorted(((total(q), i) for i, q in enumerate(hinges)), reverse=True)
-        # The best few, and the last prior (the contact, when there is one).
-        starts = {i for _, i in ranked[:HINGE_STARTS]} | {len(priors) - 1}
-        value = {i: t for t, i in ranked}
-        found = [
-            _pattern_search(total, hinges[i], value[i], e1, e2, spacing / 2)[1] for i in starts
-        ]
-        origin = max([*found, *priors], key=explained)
+        T_cam_child0 = T_cam_parent @ T_parent_child_scan
+        held: dict[int, tuple[float, int, npt.NDArray[np.uint8], B]] = {}  # span -> clearest frame
+        checked: dict[int, tuple[npt.NDArray[np.uint8], B]] = {}
+        first = int(posed[0])
+        n_ref = 1.0  # the child's samples in the first frame, unturned and (likely) unhidden
+        last = max([*span_of, *check]) if span_of else -1
+        wanted = islice(enumerate(frames() if span_of else ()), last + 1)
+        for f, bgr, usable in ordered_map(pool, viewed, wanted):
+            if usable is None:
+                continue
+            if f == first:
+                n_ref = max(1.0, float(scores(f, bgr, usable, c, np.zeros(1))[1][0]))
+            if f in check:
+                checked[f] = (bgr, usable)
+            k = span_of.get(f)
+            if k is not None:
+                clear = _clear_share(usable, T_cam_child0[f], K, size)
+                if k not in held or clear > held[k][0]:
+                    held[k] = (clear, f, bgr, usable)
+        offsets = np.radians(np.arange(-SEARCH_SPAN_DEG, SEARCH_SPAN_DEG + 1e-9, SEARCH_STEP_DEG))
 
-    # 2. The angle per frame, over a grid spanning the fit's range, by dynamic programming.
-    # The grid holds 0 (the scan's configuration) exactly.
-    step = np.radians(STEP_DEG)
-    grid = np.arange(np.floor(lo / step), np.ceil(hi / step) + 1) * step
-    S = np.full((F, len(grid)), np.nan)
-    n = np.zeros((F, len(grid)), np.int64)
-    fit_score = np.full(F, np.nan)
-    fitted = T_cam_parent @ joint.motion(seed) @ T_parent_child_scan
-    for f, bgr in enumerate(frames()):
-        if f >= F:
-            break
-        if not ok[f]:
-            continue
-        usable = view(f, bgr)
-        S[f], n[f] = scores(f, bgr, usable, origin, grid)
-        fit_score[f] = pose_scores(bgr, usable, fitted[f][None], tex, K, min_samples)[0][0]
-    if not np.isfinite(S).any():
-        return None
-    path = _best_path(S, STEP_DEG)
-    rows = np.arange(F)
-    values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
-    score, samples = S[rows, path], n[rows, path]
-    finite = np.isfinite(score)
-    if finite.any() and not finite.all():  # frames without a verdict: between their neighbours
-        known = np.flatnonzero(finite)
-        values = np.interp(rows, known, values[known])
-    ref = float(np.median(score[finite])) if finite.any() else np.nan
-    # The images' angles must fit the frames better than the flow's, or the flow's stay.
-    baseline = float(np.nanmedian(fit_score)) if np.isfinite(fit_score).any() else 0.0
-    if not ref > baseline:
-        return None
-    seen = finite & (np.nan_to_num(score, nan=-np.inf) >= DRIFT_SHARE * ref)
-    refined = replace(joint, origin=origin, values=values, values_source="texture")
-    if abs(values.min()) > abs(values.max()):
-        refined = replace(refined, axis=-refined.axis, values=-values)
-    return JointTrack(refined, score, samples, seen)
+        def weighted(
+            f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64
+        ) -> F64:
+            s, n = scores(f, bgr, usable, origin, angles)
+            return s * np.minimum(1.0, n / n_ref)  # a pose hiding the child explains less of it
+
+        def total(origin: F64) -> float:
+            def best(k: int) -> float:
+                _, f, bgr, usable = held[k]
+                s = weighted(f, bgr, usable, origin, seed[f] + offsets)
+                return float(np.nanmax(s)) if np.isfinite(s).any() else 0.0
+
+            return sum(pool.map(best, sorted(held)))
+
+        lo = float(seed[ok].min()) - np.radians(MARGIN_DEG)
+        hi = float(seed[ok].max()) + np.radians(MARGIN_DEG)
+        coarse_step = np.radians(CHECK_STEP_DEG)
+        coarse = np.arange(np.floor(lo / coarse_step), np.ceil(hi / coarse_step) + 1) * coarse_step
+
+        def explained(origin: F64) -> float:
+            S = np.stack(
+                list(pool.map(lambda f: weighted(f, *checked[f], origin, coarse), sorted(checked)))
+            )
+            path = _best_path(S, CHECK_STEP_DEG)
+            turn = TURN_COST * CHECK_STEP_DEG * float(np.abs(np.diff(path)).sum())
+            return float(np.nansum(S[np.arange(len(S)), path])) - turn
+
+        def level(q: F64) -> F64:
+            return c + e1 * (e1 @ (q - c)) + e2 * (e2 @ (q - c))
+
+        # Priors: the fit's hinge point and the contact with the parent, moved along the axis to
+        # the child's level.
+        priors = [level(joint.origin)] + (
+            [level(np.asarray(contact))] if contact is not None else []
+        )
+        origin = priors[-1]
+        if held:
+            spacing = 2 * HINGE_REACH * size / (HINGE_GRID - 1)
+            ticks = (np.arange(HINGE_GRID) - (HINGE_GRID - 1) / 2) * spacing
+            fine = (np.arange(5) - 2) * spacing / 3  # and a finer one around the contact
+            near = (
+                [priors[-1] + u * e1 + v * e2 for u in fine for v in fine]
+                if contact is not None
+                else []
+            )
+            hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
+            ranked = sorted(((total(q), i) for i, q in enumerate(hinges)), reverse=True)
+            # The best few, and the last prior (the contact, when there is one).
+            starts = {i for _, i in ranked[:HINGE_STARTS]} | {len(priors) - 1}
+            value = {i: t for t, i in ranked}
+            found = [
+                _pattern_search(total, hinges[i], value[i], e1, e2, spacing / 2)[1] for i in starts
+            ]
+            origin = max([*found, *priors], key=explained)
+
+        # 2. The angle per frame, over a grid spanning the fit's range, by dynamic programming.
+        # The grid holds 0 (the scan's configuration) exactly.
+        step = np.radians(STEP_DEG)
+        grid = np.arange(np.floor(lo / step), np.ceil(hi / step) + 1) * step
+        S = np.full((F, len(grid)), np.nan)
+        n = np.zeros((F, len(grid)), np.int64)
+        fit_score = np.full(F, np.nan)
+        fitted = T_cam_parent @ joint.motion(seed) @ T_parent_child_scan
+
+        def scored(
+            item: tuple[int, npt.NDArray[np.uint8]],
+        ) -> tuple[int, F64, npt.NDArray[np.int64], float]:
+            f, bgr = item
+            usable = view(f, bgr)
+            s, k = scores(f, bgr, usable, origin, grid)
+            return f, s, k, pose_scores(bgr, usable, fitted[f][None], tex, K, min_samples)[0][0]
+
+        posed_frames = ((f, bgr) for f, bgr in islice(enumerate(frames()), F) if ok[f])
+        for f, s, k, fs in ordered_map(pool, scored, posed_frames):
+            S[f], n[f], fit_score[f] = s, k, fs
+        if not np.isfinite(S).any():
+            return None
+        path = _best_path(S, STEP_DEG)
+        rows = np.arange(F)
+        values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
+        score, samples = S[rows, path], n[rows, path]
+        finite = np.isfinite(score)
+        if finite.any() and not finite.all():  # frames without a verdict: between their neighbours
+            known = np.flatnonzero(finite)
+            values = np.interp(rows, known, values[known])
+        ref = float(np.median(score[finite])) if finite.any() else np.nan
+        # The images' angles must fit the frames better than the flow's, or the flow's stay.
+        baseline = float(np.nanmedian(fit_score)) if np.isfinite(fit_score).any() else 0.0
+        if not ref > baseline:
+            return None
+        seen = finite & (np.nan_to_num(score, nan=-np.inf) >= DRIFT_SHARE * ref)
+        refined = replace(joint, origin=origin, values=values, values_source="texture")
+        if abs(values.min()) > abs(values.max()):
+            refined = replace(refined, axis=-refined.axis, values=-values)
+        return JointTrack(refined, score, samples, seen)

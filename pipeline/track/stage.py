@@ -16,6 +16,7 @@ import threading
 import time
 import warnings
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ from ..geometry import as_matrix, from_matrix
 from ..progress import ProgressFn, report
 from ..task import Task, Workspace, inputs_digest, read_manifest, require_upstream, write_manifest
 from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
+from ._parallel import frame_pool, ordered_map
 from ._raw import RawTrack, raw_key, raw_pass
 from .appearance import Texture, drifted, hand_mask, load_texture, pose_scores, usable_pixels
 from .articulation import Joint, box_axes, constrain, fit_joint
@@ -140,17 +142,28 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
     F = raw.frames
     scores = {i: np.full(F, np.nan) for i in textures}
     samples = {i: np.zeros(F, np.int64) for i in textures}
-    for f, bgr in enumerate(iter_frames(info)):
-        if f >= F:
-            break
-        todo = [i for i in textures if raw.measured[f, i]]
-        if not todo:
-            continue
+
+    def check(item: tuple[int, npt.NDArray[np.uint8]]) -> tuple[int, dict[int, tuple[float, int]]]:
+        f, bgr = item
         hand = hand_mask((bgr.shape[0], bgr.shape[1]), kp2d[f]) if kp2d.size else None
         usable = usable_pixels(bgr, hand)
-        for i in todo:
-            s, n = pose_scores(bgr, usable, raw.T_cam_part[f, i][None], textures[i], K)
-            scores[i][f], samples[i][f] = s[0], n[0]
+        out: dict[int, tuple[float, int]] = {}
+        for i in checked:
+            if raw.measured[f, i]:
+                s, n = pose_scores(bgr, usable, raw.T_cam_part[f, i][None], textures[i], K)
+                out[i] = (float(s[0]), int(n[0]))
+        return f, out
+
+    checked = list(textures)
+    todo = (
+        (f, bgr)
+        for f, bgr in islice(enumerate(iter_frames(info)), F)
+        if raw.measured[f, checked].any()
+    )
+    with frame_pool() as pool:
+        for f, found in ordered_map(pool, check, todo):
+            for i, (s, n) in found.items():
+                scores[i][f], samples[i][f] = s, n
     out = {i: drifted(s, samples[i], raw.measured[:, i]) for i, s in scores.items()}
     return {i: m for i, m in out.items() if m.any()}
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.geometry import as_matrix
 from pipeline.task import Workspace
@@ -16,7 +18,9 @@ from pipeline.track.appearance import (
     drifted,
     hand_mask,
     load_texture,
+    pose_scores,
     texture_score,
+    usable_pixels,
 )
 from pipeline.track.video import iter_frames, probe_video
 
@@ -115,3 +119,56 @@ def test_on_a_real_scan_the_tracked_pose_beats_a_slid_one(staged_toy: Path) -> N
     slid[:3, 3] += T[:3, :3] @ np.array([0.6 * part.size, 0.0, 0.0])
     wrong, _ = texture_score(frame, slid, tex, tr["K"])
     assert right > 0.2 and wrong < DRIFT_SHARE * right, (right, wrong)
+
+
+def _ncc_by_definition(
+    frame: np.ndarray, usable: np.ndarray, T: np.ndarray, tex: Texture
+) -> tuple[float, int]:
+    """The score spelled out for one pose: project, keep the facing, in-view, usable vertices,
+    then the zero-mean NCC over RGB of their colours with the frame's under them."""
+    cam = tex.vertices @ T[:3, :3].T + T[:3, 3]
+    front = ((tex.normals @ T[:3, :3].T) * cam).sum(axis=1) < 0
+    front &= cam[:, 2] > 1e-3
+    uv = cam[front] @ K.T
+    x = np.rint(uv[:, 0] / uv[:, 2]).astype(int)
+    y = np.rint(uv[:, 1] / uv[:, 2]).astype(int)
+    inside = (x >= 0) & (x < 640) & (y >= 0) & (y < 480)
+    if inside.sum() < 200:
+        return float("nan"), int(inside.sum())
+    x, y = x[inside], y[inside]
+    keep = usable[y, x]
+    if keep.sum() < 200:
+        return float("nan"), int(keep.sum())
+    a = frame[y[keep], x[keep]][:, ::-1].astype(np.float64)
+    b = tex.colours[front][inside][keep]
+    a, b = (a - a.mean(axis=0)).ravel(), (b - b.mean(axis=0)).ravel()
+    return float(a @ b / np.sqrt((a @ a) * (b @ b))), int(keep.sum())
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    x=st.floats(-0.15, 0.15),
+    z=st.floats(0.3, 1.0),
+    yaw=st.floats(-180.0, 180.0),
+    tilt=st.floats(-80.0, 80.0),
+    seed=st.integers(0, 1000),
+)
+def test_batched_scores_are_the_ncc_by_definition(
+    x: float, z: float, yaw: float, tilt: float, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    tex = _painted_square(rng)
+    frame = _render(tex, _pose(0.0, 0.0, 0.5), rng)
+    usable = usable_pixels(frame)
+    usable[:, :200] = False  # a region the score must leave out
+    poses = []
+    for d in (0.0, 7.0, -20.0):
+        T = _pose(x, 0.01, z, yaw + d)
+        T[:3, :3] = T[:3, :3] @ cv2.Rodrigues(np.array([np.radians(tilt), 0.0, 0.0]))[0]
+        poses.append(T)
+    scores, samples = pose_scores(frame, usable, np.stack(poses), tex, K)
+    for T, s, n in zip(poses, scores, samples, strict=True):
+        want, m = _ncc_by_definition(frame, usable, T, tex)
+        # float32 projection: a vertex on a pixel boundary may round the other way.
+        assert abs(int(n) - m) <= max(2, m // 500)
+        assert (np.isnan(want) and np.isnan(s)) or abs(s - want) < 1e-3, (s, want)
