@@ -12,6 +12,7 @@ from .poses import (
     slerp,
     transform_points,
 )
+from .profiles import min_jerk
 
 __all__ = [
     "as_matrix",
@@ -19,6 +20,7 @@ __all__ = [
     "from_matrix",
     "invert",
     "look_at",
+    "min_jerk",
     "normalize_quat",
     "pose",
     "rotation_angle_deg",

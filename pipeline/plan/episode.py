@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from ..geometry import compose, pose, rotation_angle_deg, slerp
+from ..geometry import compose, pose, profiles, rotation_angle_deg, slerp
 from .ik import ArmTracker
 
 FloatArray = npt.NDArray[np.float64]
@@ -104,8 +104,7 @@ class Rejection:
 
 def min_jerk(n: int) -> FloatArray:
     """``n`` samples of the minimum-jerk profile from 0 (excluded) to 1 (included)."""
-    s = np.arange(1, n + 1) / n
-    return s**3 * (10 - 15 * s + 6 * s**2)
+    return profiles.min_jerk(np.arange(1, n + 1) / n)
 
 
 def _segment_steps(a: FloatArray, b: FloatArray, hz: float) -> int:

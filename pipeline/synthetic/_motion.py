@@ -7,14 +7,9 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from ..geometry.poses import pose, slerp
+from ..geometry.profiles import min_jerk
 
 FloatArray = npt.NDArray[np.float64]
-
-
-def min_jerk(s: npt.ArrayLike) -> FloatArray:
-    """Minimum-jerk profile ``10 s^3 - 15 s^4 + 6 s^5`` of ``s`` clipped to [0, 1]."""
-    s = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
-    return s**3 * (10 - 15 * s + 6 * s**2)
 
 
 def phase(t: float, start: float, stop: float) -> float:

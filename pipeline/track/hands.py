@@ -21,12 +21,15 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from ..geometry import min_jerk
+
 F64 = npt.NDArray[np.float64]
 
 THUMB_TIP = 4
 INDEX_TIP = 8
 TIPS = (THUMB_TIP, INDEX_TIP)
 STILL_WINDOW = 9  # frames of the median filter that tells jitter from motion
+ONSET_PRE = 20  # frames before the 10% crossing a motion onset is looked for in
 
 
 @dataclass(frozen=True)
@@ -237,30 +240,57 @@ def motion_profile(T_world_part: F64, size: float) -> F64:
     return np.linalg.norm(T_world_part[:, :3, 3] - T0[:3, 3], axis=1) + np.arccos(cos) * size / 2
 
 
-def onset_and_stop(T_world_part: F64, size: float, step: float = 0.0005) -> tuple[int, int] | None:
+def onset_and_stop(T_world_part: F64, size: float) -> tuple[int, int] | None:
     """Frames where the part starts moving and where it comes to rest, or None when it never moves.
 
     It moves at all when its excursion, median-filtered over :data:`STILL_WINDOW` frames
     (tracking jitter on a still part flickers from frame to frame, motion persists), exceeds
-    the larger of 1.5 cm and 8% of its size. The part is moving once it is more than 10% of its
-    largest excursion away from its first pose; the onset is walked back for as long as the
-    distance keeps shrinking by more than ``step`` metres a frame, so tracking jitter before
-    the motion does not pull the onset early. The stop is found the same way from the final pose.
+    the larger of 1.5 cm and 8% of its size. The onset is :func:`motion_onset` of the
+    excursion from the first pose; the stop is the same from the final pose, backwards.
     """
     start = motion_profile(T_world_part, size)
-    end = motion_profile(T_world_part[::-1], size)
     window = min(STILL_WINDOW, len(start) // 2 * 2 + 1)
     span = float(ndimage.median_filter(start, size=window, mode="nearest").max())
     if span < max(0.015, 0.08 * size):
         return None
+    end = motion_profile(T_world_part[::-1], size)
+    return motion_onset(start), len(end) - 1 - motion_onset(end)
 
-    def walk_back(d: F64) -> int:
-        a = int(np.argmax(d > 0.1 * float(d.max())))
-        while a > 0 and d[a - 1] < d[a] - step:
-            a -= 1
-        return a
 
-    return walk_back(start), len(end) - 1 - walk_back(end)
+def motion_onset(d: F64) -> int:
+    """The frame a motion from rest starts, from a minimum-jerk fit of its rise.
+
+    A hand moves an object from rest as a near minimum-jerk reach (Flash and Hogan, 1985):
+    its distance grows as the cube of the time at first, so a threshold on it fires late.
+    A threshold walked back to where the distance stopped shrinking by a step a frame was 2
+    to 11 frames late on the examples: a frame or two of plateau in a track under the hand
+    ended the walk. So ``base + M min_jerk((f - f0) / D)`` is fitted by least squares to the
+    frames from ONSET_PRE frames before the 10% crossing up to the half-way crossing
+    (``base`` the median there before the rise, ``M`` the rest of the excursion), over a
+    grid of onsets ``f0`` (a quarter frame apart) and durations ``D``.
+
+    Args:
+        d: ``(F,)`` :func:`motion_profile`, metres; it moves.
+    """
+    top = float(d.max())
+    a10 = int(np.argmax(d > 0.1 * top))
+    lo = max(0, a10 - ONSET_PRE)
+    base = float(np.median(d[lo : max(lo + 1, a10 - 3)]))
+    rise = top - base
+    if rise <= 0:
+        return a10
+    up = max(a10, int(np.argmax(d > base + 0.5 * rise)))
+    f = np.arange(lo, up + 1, dtype=np.float64)
+    f0 = np.arange(lo, up, 0.25)[:, None, None]
+    if len(f0) == 0:
+        return a10
+    # A minimum-jerk rise is half-way at half its duration: D spans a factor of 2 either
+    # side of twice the time from f0 to the half-way crossing.
+    D = np.maximum(2.0, 2.0 * (up - f0) * np.geomspace(0.5, 2.0, 25)[None, :, None])
+    r = d[lo : up + 1] - (base + rise * min_jerk((f - f0) / D))
+    cost = np.einsum("abf,abf->ab", r, r)
+    i, _ = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return round(float(f0[i, 0, 0]))
 
 
 def nearest_part(tips_world: F64, centroids_world: F64) -> tuple[int, F64] | None:

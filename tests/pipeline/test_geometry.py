@@ -13,6 +13,7 @@ from pipeline.geometry import (
     from_matrix,
     invert,
     look_at,
+    min_jerk,
     normalize_quat,
     pose,
     rotation_angle_deg,
@@ -115,3 +116,14 @@ def test_look_at_straight_down_still_gives_a_camera() -> None:
     T = as_matrix(look_at((0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
     assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
     assert np.allclose(T[:3, 2], (0.0, 0.0, -1.0))
+
+
+@given(st.floats(-1.0, 2.0), st.floats(0.0, 1.0))
+def test_min_jerk_runs_from_rest_to_rest_symmetrically(s: float, t: float) -> None:
+    assert min_jerk(0.0) == 0.0 and min_jerk(1.0) == 1.0
+    assert float(min_jerk(s)) == float(min_jerk(np.clip(s, 0.0, 1.0)))  # held outside [0, 1]
+    assert abs(float(min_jerk(1.0 - t)) - (1.0 - float(min_jerk(t)))) < 1e-12
+    # It starts at rest: the distance grows as the cube of the time.
+    assert float(min_jerk(t / 100)) <= 10 * (t / 100) ** 3 + 1e-15
+    grid = np.linspace(0.0, 1.0, 101)
+    assert np.all(np.diff(min_jerk(grid)) >= 0)

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from pipeline.geometry import min_jerk
 from pipeline.track.hands import (
     HandDetection,
     HandDetector,
     assign_hands,
     lift_hands,
+    motion_onset,
     nearest_part,
     onset_and_stop,
     surface_depth,
@@ -96,6 +100,36 @@ def test_onset_and_stop() -> None:
     still = np.tile(np.eye(4), (F, 1, 1))
     still[:, :3, 3] += rng.normal(0, 3e-4, (F, 3))
     assert onset_and_stop(still, 0.1) is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    onset=st.floats(25.0, 60.0),
+    duration=st.floats(12.0, 60.0),
+    reach=st.floats(0.05, 0.4),
+    bias=st.floats(0.0, 0.04),
+    seed=st.integers(0, 10_000),
+)
+def test_the_onset_of_a_smooth_move_is_found_within_3_frames(
+    onset: float, duration: float, reach: float, bias: float, seed: int
+) -> None:
+    # A minimum-jerk move from rest, with 1 mm of jitter and, from 10 frames before the
+    # onset, a bias of up to 4% of the reach (a track under the arriving hand; the faucet's
+    # was 4%). A bias past 10% of the reach is a move of its own.
+    f = np.arange(140, dtype=np.float64)
+    d = reach * min_jerk((f - onset) / duration)
+    d += np.where(f > onset - 10, bias * reach, 0.0) + np.abs(
+        np.random.default_rng(seed).normal(0, 1e-3, len(f))
+    )
+    assert abs(motion_onset(d) - onset) <= 3
+
+
+def test_a_late_threshold_is_not_the_onset() -> None:
+    # The rise is slow at first: 10% of the reach comes 8 frames after the onset.
+    f = np.arange(120, dtype=np.float64)
+    d = 0.2 * min_jerk((f - 40) / 40)
+    assert int(np.argmax(d > 0.02)) >= 47
+    assert abs(motion_onset(d) - 40) <= 1
 
 
 def test_mediapipe_runs_offline_and_sees_no_hand_in_a_blank_frame() -> None:

@@ -115,9 +115,11 @@ def test_a_move_wholly_out_of_sight_starts_and_stops_smoothly() -> None:
     w = np.ones(F)
     w[20:60] = 0.0
     out = smooth_track(truth, w, 0.1)
-    onset = onset_and_stop(out.T, 0.1)
-    # The truth is (31, 49); a linear fill gives the frames either side of the loss, (19, 60).
-    assert onset is not None and onset[0] >= 22 and onset[1] <= 57
+    # A linear fill would jump to its full speed at the loss's edges; this one starts and
+    # ends at rest.
+    speed = np.abs(np.diff(out.T[:, 0, 3]))
+    linear_speed = 0.2 / 41
+    assert speed[19:23].max() < 0.25 * linear_speed and speed[56:60].max() < 0.25 * linear_speed
     linear = np.interp(f[20:60], [19, 60], [0.0, 0.2])
     err = np.abs(out.T[20:60, 0, 3] - x[20:60])
     assert err.mean() < np.abs(linear - x[20:60]).mean()
