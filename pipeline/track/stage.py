@@ -46,6 +46,7 @@ from .hands import (
 )
 from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
+from .rest import hull_points, settle_on_table
 from .smooth import (
     SmoothedTrack,
     confidence,
@@ -216,6 +217,61 @@ def _joint_confidence(along: JointTrack) -> tuple[npt.NDArray[np.float32], B]:
     share = np.clip(np.nan_to_num(along.score, nan=0.0) / max(ref, 1e-6), 0.0, 1.0)
     conf = np.where(seen, share, gap_confidence(frames_to_nearest(seen)))
     return conf.astype(np.float32), seen.copy()
+
+
+def _settle(
+    scene: SceneModel,
+    T_cam: F64,
+    T_world_cam: F64,
+    meshes: list[tuple[F64, npt.NDArray[np.int64]] | None],
+    pins: dict[int, dict[int, F64]],
+    parts: set[int],
+) -> dict[int, F64]:
+    """Slide each free part's rest poses along the camera ray onto the table (:mod:`.rest`).
+
+    ``T_cam`` ``(F, P, 4, 4)`` is updated in place; the parts that hang from one move with
+    it. A part rests outside its motion's onset and stop; frames the user pinned are kept
+    as they are.
+
+    Returns:
+        Per part settled, the ``(F,)`` slides in metres (0 where left alone).
+    """
+    F = len(T_cam)
+    T_world = T_world_cam[None, None] @ T_cam
+    T_cam_world = np.linalg.inv(T_world_cam)
+    hulls = [hull_points(m[0]) if m is not None else np.zeros((0, 3)) for m in meshes]
+    out: dict[int, F64] = {}
+    for p in scene.parts:
+        if p.parent is not None or p.index not in parts:
+            continue
+        rest = np.ones(F, bool)
+        motion = onset_and_stop(T_world[:, p.index], p.size)
+        if motion is not None:
+            rest[motion[0] : motion[1] + 1] = False
+        rest[list(pins.get(p.index, {}))] = False
+        others = [
+            (T_world[:, o.index], hulls[o.index])
+            for o in scene.parts
+            if o.index != p.index and not _rides_on(scene, o, p.index)
+        ]
+        T_new, shift = settle_on_table(
+            T_world[:, p.index], T_world_cam[:3, 3], hulls[p.index], p.size, rest, others
+        )
+        # Parts that hang from it (a drawer, a handle) move with it.
+        riders = [p.index] + [o.index for o in scene.parts if _rides_on(scene, o, p.index)]
+        moved = T_new @ np.linalg.inv(T_world[:, p.index])  # (F, 4, 4), world frame
+        T_cam[:, riders] = T_cam_world[None, None] @ (moved[:, None] @ T_world[:, riders])
+        out[p.index] = shift
+    return out
+
+
+def _rides_on(scene: SceneModel, part: PartModel, ancestor: int) -> bool:
+    """Whether ``part`` hangs (through its parents) from part ``ancestor``."""
+    while part.parent is not None:
+        if part.parent == ancestor:
+            return True
+        part = scene.parts[part.parent]
+    return False
 
 
 def _tip_depth(
@@ -566,7 +622,7 @@ def run_track(
 
     # 5. Hands: keypoints, 3D, grasped part and grasp/release frames.
     with np.errstate(all="ignore"):
-        z = _tip_depth(kp2d, T_cam, _meshes(scene), K)
+        z = _tip_depth(kp2d, T_cam, meshes, K)
     kp3d_cam = lift_hands(kp2d, metric, K, z)
     kp3d = np.einsum("ij,fhkj->fhki", cam.T_world_cam[:3, :3], kp3d_cam) + cam.T_world_cam[:3, 3]
     centroids = T_world[:, :, :3, 3]
@@ -623,6 +679,13 @@ def run_track(
             p.name: int((~valid[:, p.index] & ~carried[:, p.index]).sum()) for p in scene.parts
         },
         "frames_carried": {p.name: int(carried[:, p.index].sum()) for p in scene.parts},
+        "frames_settled": {
+            scene.parts[i].name: int(np.count_nonzero(d)) for i, d in sorted(settled.items())
+        },
+        "settle_median_mm": {
+            scene.parts[i].name: float(np.median(np.abs(d[d != 0])) * 1000) if d.any() else 0.0
+            for i, d in sorted(settled.items())
+        },
         "frames_drifted": {
             p.name: int(drift[p.index].sum()) if p.index in drift else 0 for p in scene.parts
         },

@@ -1,0 +1,85 @@
+"""A part at rest stands on the table: its depth along the camera ray from contact."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.geometry import as_matrix
+from pipeline.task import Workspace
+from pipeline.track._assets import load_scene
+from pipeline.track.rest import SETTLE_MAX_M, hull_points, settle_on_table
+
+BOX = hull_points(trimesh.creation.box((0.08, 0.06, 0.10)).vertices)  # centred on its origin
+
+
+def _at(x: float, y: float, z: float, F: int = 5) -> np.ndarray:
+    T = np.tile(np.eye(4), (F, 1, 1))
+    T[:, :3, 3] = [x, y, z]
+    return T
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    float_mm=st.floats(-12.0, 12.0),
+    cam=st.tuples(st.floats(-0.6, 0.6), st.floats(-0.8, -0.3), st.floats(0.3, 0.8)),
+    xy=st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
+)
+def test_a_floating_part_is_slid_along_its_ray_onto_the_table(
+    float_mm: float, cam: tuple[float, float, float], xy: tuple[float, float]
+) -> None:
+    centre = np.array(cam)
+    T = _at(*xy, 0.05 + float_mm / 1000)  # its lowest point float_mm above the table
+    ray = T[0, :3, 3] - centre
+    ray /= np.linalg.norm(ray)
+    out, shift = settle_on_table(T, centre, BOX, 0.15, np.ones(5, bool))
+    if ray[2] >= -0.25:  # a ray nearly along the table: the height says little
+        assert np.allclose(out, T) and not shift.any()
+        return
+    low = np.einsum("fij,hj->fhi", out[:, :3, :3], BOX)[..., 2].min(axis=1) + out[:, 2, 3]
+    assert np.allclose(low, 0.0, atol=1e-9)
+    moved = out[0, :3, 3] - centre
+    assert np.allclose(moved / np.linalg.norm(moved), ray, atol=1e-9)  # the same image point
+    assert np.sign(shift[0]) == np.sign(float_mm) or abs(float_mm) < 1e-9  # away when floating
+    assert np.allclose(out[:, :3, :3], T[:, :3, :3])
+
+
+def test_moving_frames_far_floats_and_parts_on_others_are_left() -> None:
+    centre = np.array([0.0, -0.5, 0.5])
+    T = _at(0.0, 0.0, 0.055)
+    rest = np.array([True, True, False, True, True])
+    out, shift = settle_on_table(T, centre, BOX, 0.15, rest)
+    assert shift[2] == 0.0 and np.all(shift[rest] > 0)
+    assert np.allclose(out[2], T[2])
+    # 3 cm up: it stands on something else.
+    high = _at(0.0, 0.0, 0.05 + SETTLE_MAX_M + 0.015)
+    assert not settle_on_table(high, centre, BOX, 0.15, np.ones(5, bool))[1].any()
+    # Over another part's footprint: that part may carry it.
+    under = (_at(0.01, 0.0, -0.02), hull_points(trimesh.creation.box((0.2, 0.2, 0.04)).vertices))
+    assert not settle_on_table(T, centre, BOX, 0.15, np.ones(5, bool), [under])[1].any()
+    # Beside it, it is no support.
+    beside = (_at(0.5, 0.0, 0.02), under[1])
+    assert settle_on_table(T, centre, BOX, 0.15, np.ones(5, bool), [beside])[1].all()
+
+
+def test_the_toy_at_rest_stands_on_the_table(staged_toy: Path) -> None:
+    ws = Workspace.open(staged_toy)
+    scene = load_scene(ws.assets_dir)
+    tr = np.load(ws.track_dir / "track.npz")
+    report = json.loads((ws.track_dir / "report.json").read_text())
+    (event,) = json.loads((ws.track_dir / "events.json").read_text())["hands"]
+    part = scene.parts[0]
+    assert part.mesh_path is not None
+    mesh = trimesh.load(part.mesh_path, force="mesh")
+    hull = hull_points(np.asarray(mesh.vertices))  # pyright: ignore[reportAttributeAccessIssue]
+    T = as_matrix(tr["T_world_part"])[:, 0]
+    low = np.einsum("fij,hj->fhi", T[:, :3, :3], hull)[..., 2].min(axis=1) + T[:, 2, 3]
+    before = np.arange(len(T)) < event["grasp_frame"]
+    assert report["frames_settled"][part.name] >= before.sum()
+    assert np.abs(low[before]).max() < 1e-6  # on the table before the pick
+    assert report["settle_median_mm"][part.name] < 20.0
