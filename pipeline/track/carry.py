@@ -7,7 +7,9 @@ in the hand already), moves with the hand, and is still again once put down.
 Its image then follows the palm's 2D keypoints, whose MediaPipe estimates are
 steady, rather than MediaPipe's 3D hand, whose depth and rotation are not
 (measured on the mug: tens of degrees and centimetres of drift over a carry).
-Depth and rotation go from the part's pose before the loss to the one after it.
+Rotation goes from the part's pose before the loss to the one after it; so does
+depth, unless the table's normal is known: then each carried image point is put
+on the vertical plane through the pick and the drop, where a lifted part is.
 """
 
 from __future__ import annotations
@@ -109,7 +111,13 @@ def _smooth(x: F64) -> F64:
 
 
 def carry_losses(
-    T_cam_part: F64, valid: B, size: float, kp2d: F64, K: F64, part: int = 0
+    T_cam_part: F64,
+    valid: B,
+    size: float,
+    kp2d: F64,
+    K: F64,
+    part: int = 0,
+    up: F64 | None = None,
 ) -> tuple[F64, list[CarrySpan]]:
     """Fill the losses of one part that a hand on it spans with the hand's motion.
 
@@ -125,6 +133,9 @@ def carry_losses(
         kp2d: ``(F, H, 21, 2)`` hand keypoints in pixels (MediaPipe order), NaN where unseen.
         K: ``(3, 3)`` intrinsics.
         part: The part's index, recorded in the spans.
+        up: ``(3,)`` the world's up in the camera frame (the table's normal), or None; with
+            it a carried part's depth comes from its image on the vertical plane of its pick
+            and drop (:func:`_in_lift_plane`).
 
     Returns:
         ``(F, 4, 4)`` the track with the carried losses replaced, and the spans carried.
@@ -147,14 +158,16 @@ def carry_losses(
         if best is None:
             continue
         h = best[0]
-        poses = _carry_one(out, a - 1, b, seen[:, h], kp2d[:, h], K)
+        poses = _carry_one(out, a - 1, b, seen[:, h], kp2d[:, h], K, up)
         if poses is not None:
             out[a:b] = poses
             spans.append(CarrySpan(part, h, a, b))
     return out, spans
 
 
-def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 | None:
+def _carry_one(
+    T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64, up: F64 | None = None
+) -> F64 | None:
     """Poses for frames ``last + 1 .. nxt - 1``: still, then carried by the hand, then still.
 
     ``last`` and ``nxt`` are the frames the part is seen in either side of the loss. The
@@ -206,7 +219,31 @@ def _carry_one(T: F64, last: int, nxt: int, seen: B, kp2d: F64, K: F64) -> F64 |
     uv_part = np.where(k < g, uv[0], np.where(k > r, uv[1], carried))
     z = (1 - u) * c[0, 2] + u * c[1, 2]
     rays = np.c_[uv_part, np.ones(n)] @ np.linalg.inv(K).T  # z = 1
+    if up is not None:
+        z = _in_lift_plane(rays, c[0], c[1], up, z, (k[:, 0] > g) & (k[:, 0] < r))
     out = np.repeat(np.eye(4)[None], n, axis=0)
     out[:, :3, :3] = Slerp([0.0, 1.0], Rotation.from_matrix(T[[last, nxt], :3, :3]))(u).as_matrix()
     out[:, :3, 3] = rays * z[:, None]
     return out[1:-1]
+
+
+def _in_lift_plane(rays: F64, a: F64, b: F64, up: F64, z: F64, carried: B) -> F64:
+    """``(n,)`` depths putting each carried ray's point on the vertical plane through ``a`` and ``b``.
+
+    A hand carries a part from its pick ``a`` to its drop ``b`` (camera frame) lifting it on
+    the way: ``a + u (b - a) + h up`` for a progress ``u`` and a lift ``h``, which the ray
+    ``t rays[k]`` through its image fixes (three equations, three unknowns). A lerp of the
+    depths misses the lift, which in a camera looking down runs along the rays: the mug's
+    depth was 7 cm off mid-carry. Frames where the plane is seen edge-on (the ray nearly in
+    it) or the solution leaves the carry (``u`` outside [-0.25, 1.25]) keep ``z``.
+    """
+    out = np.array(z, copy=True)
+    ab = b - a
+    for k in np.flatnonzero(carried):
+        M = np.c_[ab, up, -rays[k]]
+        if abs(np.linalg.det(M)) < 1e-3 * np.linalg.norm(ab) * np.linalg.norm(rays[k]):
+            continue
+        u, _, t = np.linalg.solve(M, -a)
+        if -0.25 <= u <= 1.25 and t > 0:
+            out[k] = t * rays[k, 2]
+    return out

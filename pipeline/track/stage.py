@@ -516,12 +516,20 @@ def run_track(
     for p, s in zip(scene.parts, smoothed, strict=True):
         if p.index not in tracked or p.index in unfound:
             continue
-        T_p, found = carry_losses(T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index)
+        T_p, found = carry_losses(
+            T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index, up=T_cam_world[:3, 2]
+        )
         T_cam[:, p.index] = T_rigid[:, p.index] = T_p
         for span in found:
             carried[span.start : span.stop, p.index] = True
 
-    # 2b. Pieces the demo moves on their own.
+    # 2b. A free part at rest stands on the table: its depth along the camera ray from contact.
+    meshes = _meshes(scene)
+    settled = _settle(scene, T_cam, cam.T_world_cam, meshes, pins, tracked - set(unfound))
+    moved = sorted(tracked)
+    T_rigid[:, moved] = T_cam[:, moved]
+
+    # 2c. Pieces the demo moves on their own.
     still = [i for i in sorted(tracked) if _is_static(T_rigid[:, i], scene.parts[i].size)]
     pieces = find_moving_pieces(
         ws.assets_dir, task.reconstruct.cut_scale, task.reconstruct.part_edits, scene, T_rigid,

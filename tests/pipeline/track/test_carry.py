@@ -146,3 +146,31 @@ def test_a_part_lost_while_already_in_the_hand_is_carried_from_the_loss() -> Non
     assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=FOUND)]
     err = np.linalg.norm(_uv(out) - uv, axis=1)[lost:FOUND]
     assert err.max() < 4.0, err.max()
+
+
+def test_a_lifted_part_keeps_its_depth_on_the_plane_of_its_pick_and_drop() -> None:
+    """A camera looking 50 deg down at the table; the part is lifted 6 cm on its way, which
+    moves it along the rays as much as across them: the lerp of the end depths misses the
+    lift, the vertical plane through the pick and the drop (with the image) does not."""
+    tilt = np.radians(50.0)
+    up = np.array([0.0, -np.sin(tilt), -np.cos(tilt)])  # the world's up, camera frame
+    s = _ease((np.arange(F) - PICK) / (DROP - PICK))
+    a, b = np.array([-0.06, 0.04, 0.62]), np.array([0.08, -0.02, 0.55])
+    p = a + s[:, None] * (b - a) + (0.06 * np.sin(np.pi * s))[:, None] * up
+    truth = np.tile(np.eye(4), (F, 1, 1))
+    truth[:, :3, 3] = p
+    uv = _uv(truth)
+    palm = uv + OFFSET
+    palm[:PICK] = uv[PICK] + OFFSET  # on the part from before the loss: it pauses, then picks
+    palm[DROP:] = uv[DROP] + OFFSET
+    kp = _hand(palm, palm - OFFSET, np.random.default_rng(2))
+    fill = truth.copy()
+    w = ((np.arange(LOST, FOUND) - (LOST - 1)) / (FOUND - LOST + 1))[:, None]
+    fill[LOST:FOUND, :3, 3] = (1 - w) * p[LOST - 1] + w * p[FOUND]
+    lerp, _ = carry_losses(fill, _valid(), SIZE, kp, K)
+    plane, spans = carry_losses(fill, _valid(), SIZE, kp, K, up=up)
+    assert len(spans) == 1
+    err = np.linalg.norm(plane[LOST:FOUND, :3, 3] - p[LOST:FOUND], axis=1)
+    err_lerp = np.linalg.norm(lerp[LOST:FOUND, :3, 3] - p[LOST:FOUND], axis=1)
+    assert err_lerp.max() > 0.03 and err.max() < 0.25 * err_lerp.max(), (err.max(), err_lerp.max())
+    assert np.allclose(_uv(plane)[LOST:FOUND], _uv(lerp)[LOST:FOUND])  # the same image path
