@@ -143,6 +143,7 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
     F = raw.frames
     scores = {i: np.full(F, np.nan) for i in textures}
     samples = {i: np.zeros(F, np.int64) for i in textures}
+    checked = list(textures)
 
     def check(item: tuple[int, npt.NDArray[np.uint8]]) -> tuple[int, dict[int, tuple[float, int]]]:
         f, bgr = item
@@ -155,7 +156,6 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
                 out[i] = (float(s[0]), int(n[0]))
         return f, out
 
-    checked = list(textures)
     todo = (
         (f, bgr)
         for f, bgr in islice(enumerate(iter_frames(info)), F)
@@ -526,8 +526,7 @@ def run_track(
     # 2b. A free part at rest stands on the table: its depth along the camera ray from contact.
     meshes = _meshes(scene)
     settled = _settle(scene, T_cam, cam.T_world_cam, meshes, pins, tracked - set(unfound))
-    moved = sorted(tracked)
-    T_rigid[:, moved] = T_cam[:, moved]
+    T_rigid[:, sorted(tracked)] = T_cam[:, sorted(tracked)]
 
     # 2c. Pieces the demo moves on their own.
     still = [i for i in sorted(tracked) if _is_static(T_rigid[:, i], scene.parts[i].size)]
