@@ -244,6 +244,33 @@ def test_a_part_never_found_is_searched_for_on_a_back_off(toy: Workspace) -> Non
     assert found > 0.5 * frames  # the real part is tracked all the same
 
 
+def test_a_part_lost_after_it_was_found_is_searched_for_on_a_back_off(toy: Workspace) -> None:
+    """A part that leaves the view (here: the video goes blank) is searched for on a doubling
+    back-off, not on every periodic re-anchor (which had searched for the carried mug every
+    5 frames, a full-frame SIFT each)."""
+    import cv2
+
+    from pipeline.track._assets import demo_intrinsics, load_scene
+    from pipeline.track.follow import Tracker
+    from pipeline.track.video import iter_frames, probe_video
+
+    scene = load_scene(toy.assets_dir)
+    info = probe_video(toy.demo_path(toy.load()))
+    tracker = Tracker(scene, demo_intrinsics(scene, info.width, info.height, None))
+    bgr = next(iter(iter_frames(info)))
+    gray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    assert tracker.step(gray, bgr)[0].T_cam_part is not None
+    blank, blank_bgr = np.full_like(gray, 128), np.full_like(bgr, 128)
+    lost, searches, last = 120, 0, tracker.tracks[0].searched
+    for _ in range(lost):
+        assert tracker.step(blank, blank_bgr)[0].T_cam_part is None
+        if tracker.tracks[0].searched != last:
+            searches, last = searches + 1, tracker.tracks[0].searched
+    # Every 2, 4 and 8 frames over the first 30, then every 16: about 16 (a re-anchor's
+    # search every 5 frames alone would be 24).
+    assert 8 <= searches <= 18, searches
+
+
 def test_a_part_tracked_back_from_a_later_pose_agrees_with_the_forward_track(
     toy: Workspace,
 ) -> None:
