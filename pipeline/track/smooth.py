@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 from scipy.spatial.transform import Rotation, Slerp
 
 F64 = npt.NDArray[np.float64]
@@ -265,10 +266,10 @@ def smooth_track(
 def frames_to_nearest(mask: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """``(F,)`` frames from each frame to the nearest True one (0 on True; F when none is)."""
     m = np.asarray(mask, bool)
-    idx = np.flatnonzero(m)
-    if not len(idx):
+    if not m.any():
         return np.full(len(m), len(m), dtype=np.int64)
-    return np.abs(np.arange(len(m))[:, None] - idx[None, :]).min(axis=1).astype(np.int64)
+    dist = np.asarray(ndimage.distance_transform_edt(~m), np.float64)
+    return np.rint(dist).astype(np.int64)
 
 
 def gap_confidence(gap: npt.ArrayLike) -> F64:
