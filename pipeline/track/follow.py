@@ -62,6 +62,7 @@ SKIN_HI = np.array([255, 175, 125], np.uint8)
 SKIN_LIKE_SHARE = 0.5  # a part this much skin-coloured at its first pose gets no colour test
 SIFT_CONTRAST = 0.02
 NEVER_FOUND_MAX_EVERY = 32  # frames between full-frame searches for a part never found yet
+LOST_MAX_BACKOFF = 8  # a lost part's searches back off to every this many redetect_every
 BELOW_TABLE_M = 0.03  # a pose sinking a part deeper (or 25% of its size) into the table is false
 SEAT_PX = 2.5  # median error of a child's first matches under its scan seat that takes the seat
 KEY_EVERY = 10  # frames between captures of a well-tracked part's own-video features
@@ -504,15 +505,15 @@ class Tracker:
         """Whether part ``i`` gets a full-frame search now.
 
         Searches back off over a loss, doubling every 10 frames: a part found before up to
-        every ``8 * redetect_every`` frames (a carried mug hidden in the hand was searched
-        for on every re-anchor, a fifth of the demo's frames, each a full-frame SIFT; the
-        frames a late find misses are tracked back from it), one never found yet (a
+        every ``LOST_MAX_BACKOFF * redetect_every`` frames (a carried mug hidden in the hand
+        was searched for on every re-anchor, a fifth of the demo's frames, each a full-frame
+        SIFT; the frames a late find misses are tracked back from it), one never found yet (a
         spurious part of the scan, or one out of view) up to every
         ``NEVER_FOUND_MAX_EVERY`` frames: its hopeless RANSAC over the whole frame's
         matches was most of the time of a scene with such parts.
         """
         t = self.tracks[i]
-        most = 8 * self.settings.redetect_every if t.found else NEVER_FOUND_MAX_EVERY
+        most = LOST_MAX_BACKOFF * self.settings.redetect_every if t.found else NEVER_FOUND_MAX_EVERY
         return self.frame - t.searched >= self._back_off(t.lost, most)
 
     def _back_off(self, lost: int, max_every: int) -> int:
@@ -520,9 +521,10 @@ class Tracker:
         return min(max_every, self.settings.redetect_every * 2 ** max(0, lost // 10))
 
     def _redetect_interval(self, lost: list[int]) -> int:
-        """Frames between full-frame searches: ``redetect_every``, doubling over a long loss (at most 8x)."""
+        """Frames between full-frame searches: ``redetect_every``, doubling over a long loss
+        (to at most ``LOST_MAX_BACKOFF`` times it)."""
         longest = min(self.tracks[i].lost for i in lost) if lost else 0
-        return self._back_off(longest, 8 * self.settings.redetect_every)
+        return self._back_off(longest, LOST_MAX_BACKOFF * self.settings.redetect_every)
 
     def _sink(self, i: int, T_cam_part: F64) -> float:
         """How deep (m, > 0) ``T_cam_part`` puts part ``i``'s lowest point under the table."""
