@@ -13,10 +13,14 @@ SETTLE_SIZE_SHARE of its size, is left alone: it stands on something else, or
 its track is wrong in a way contact does not mend; so is one above another
 part, which may carry it.
 
-Its orientation is left as tracked. Snapping a rest pose near the scan's tilt to
-it (the face it stood on in the scan) took the toy from 2.1 to 1.3 deg median
-and the faucet's body from 0.18 to 0.07, but the faucet handle, tracked along
-its joint from the body, then settled 1.1 deg off its seat (0.7 before).
+A free part at rest stands on the face it stood on in the scan unless it was
+turned over, so a rest pose within LEVEL_MAX_DEG of the scan's tilt is levelled
+to it (:func:`level_at_rest`): its heading about the table's normal stays as
+tracked, its tilt, which a few dozen features on a small part leave a degree or
+two loose, comes from the scan. A part with parts hanging from it keeps its
+tracked orientation: levelling the faucet's body took it from 0.18 to 0.07 deg,
+but its handle, tracked along its joint from the body, then sat 1.1 deg off its
+seat (0.7 before).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial.transform import Rotation
 
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
@@ -31,6 +36,7 @@ B = npt.NDArray[np.bool_]
 SETTLE_MAX_M = 0.015  # the largest float (or sink) mended, in metres ...
 SETTLE_SIZE_SHARE = 0.1  # ... and as a share of the part's size
 MIN_DESCENT = 0.25  # a ray this close to level (|z| of its direction) says little about height
+LEVEL_MAX_DEG = 8.0  # a rest pose tilted further than this from the scan's was turned over
 
 
 def hull_points(vertices: F64) -> F64:
@@ -40,6 +46,55 @@ def hull_points(vertices: F64) -> F64:
         return v[ConvexHull(v).vertices]
     except (QhullError, ValueError):
         return v
+
+
+def level_at_rest(
+    T_world_part: F64,
+    R_world_part_scan: F64,
+    rest: B,
+    cam_centre: F64 | None = None,
+    max_deg: float = LEVEL_MAX_DEG,
+) -> tuple[F64, F64]:
+    """The part's rest poses turned, about its origin, to the scan's tilt.
+
+    The turn is the shortest one taking the part's up (the world's ``z`` at scan time,
+    in the part frame) back to the world's ``z``. What a monocular pose gets wrong is a
+    turn about an axis across the camera's ray (it moves the part's points along the ray);
+    its turn about the ray itself is seen. So the heading is corrected by the part of the
+    removed tilt that lay along the ray: with ``e`` that tilt's rotation vector and ``d``
+    the ray, the pose was off by ``w + a z`` for some ``w`` across ``d``, and
+    ``a = (e . d) / (z . d)``.
+
+    Args:
+        T_world_part: ``(F, 4, 4)`` the part's track, world frame (z up).
+        R_world_part_scan: ``(3, 3)`` the part's orientation at scan time.
+        rest: ``(F,)`` frames where it is at rest (not held, not pinned by the user).
+        cam_centre: ``(3,)`` the camera's centre, world frame; None keeps the heading as tracked.
+        max_deg: Rest poses tilted further than this from the scan's are left alone.
+
+    Returns:
+        The poses, and the ``(F,)`` tilt taken out (deg; 0 where left alone).
+    """
+    T = np.array(T_world_part, dtype=np.float64, copy=True)
+    up_part = np.asarray(R_world_part_scan, np.float64).T @ np.array([0.0, 0.0, 1.0])
+    up = np.einsum("fij,j->fi", T[:, :3, :3], up_part)  # (F, 3) the part's up, world frame
+    tilt = np.degrees(np.arccos(np.clip(up[:, 2], -1.0, 1.0)))
+    ok = np.asarray(rest, bool) & (tilt <= max_deg) & np.isfinite(tilt)
+    axis = np.cross(up, [0.0, 0.0, 1.0])  # |axis| = sin(tilt)
+    n = np.linalg.norm(axis, axis=1)
+    ok &= n > 1e-12
+    if ok.any():
+        rotvec = axis[ok] / n[ok, None] * np.radians(tilt[ok, None])
+        T[ok, :3, :3] = Rotation.from_rotvec(rotvec).as_matrix() @ T[ok, :3, :3]
+        if cam_centre is not None:
+            ray = T[ok, :3, 3] - cam_centre
+            ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+            down = np.where(ray[:, 2] < -MIN_DESCENT, ray[:, 2], np.inf)  # z . d, seen from above
+            yaw = -(rotvec * ray).sum(axis=1) / down  # the removed turn was -rotvec
+            T[ok, :3, :3] = (
+                Rotation.from_rotvec(yaw[:, None] * [0.0, 0.0, 1.0]).as_matrix() @ T[ok, :3, :3]
+            )
+    return T, np.where(ok, tilt, 0.0)
 
 
 def settle_on_table(

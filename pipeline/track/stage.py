@@ -46,7 +46,7 @@ from .hands import (
 )
 from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
-from .rest import hull_points, settle_on_table
+from .rest import hull_points, level_at_rest, settle_on_table
 from .smooth import (
     SmoothedTrack,
     confidence,
@@ -226,21 +226,23 @@ def _settle(
     meshes: list[tuple[F64, npt.NDArray[np.int64]] | None],
     pins: dict[int, dict[int, F64]],
     parts: set[int],
-) -> dict[int, F64]:
-    """Slide each free part's rest poses along the camera ray onto the table (:mod:`.rest`).
+) -> tuple[dict[int, F64], dict[int, F64]]:
+    """Level each free part's rest poses to its scan tilt and slide them onto the table (:mod:`.rest`).
 
     ``T_cam`` ``(F, P, 4, 4)`` is updated in place; the parts that hang from one move with
-    it. A part rests outside its motion's onset and stop; frames the user pinned are kept
-    as they are.
+    it, and a part that has some keeps its tracked tilt. A part rests outside its motion's
+    onset and stop; frames the user pinned are kept as they are.
 
     Returns:
-        Per part settled, the ``(F,)`` slides in metres (0 where left alone).
+        Per part settled, the ``(F,)`` slides in metres, and per part levelled, the ``(F,)``
+        tilts taken out in degrees (0 where left alone).
     """
     F = len(T_cam)
     T_world = T_world_cam[None, None] @ T_cam
     T_cam_world = np.linalg.inv(T_world_cam)
     hulls = [hull_points(m[0]) if m is not None else np.zeros((0, 3)) for m in meshes]
     out: dict[int, F64] = {}
+    levelled: dict[int, F64] = {}
     for p in scene.parts:
         if p.parent is not None or p.index not in parts:
             continue
@@ -254,15 +256,21 @@ def _settle(
             for o in scene.parts
             if o.index != p.index and not _rides_on(scene, o, p.index)
         ]
-        T_new, shift = settle_on_table(
-            T_world[:, p.index], T_world_cam[:3, 3], hulls[p.index], p.size, rest, others
-        )
-        # Parts that hang from it (a drawer, a handle) move with it.
+        # Parts that hang from it (a drawer, a handle) move with it; it keeps its tracked tilt.
         riders = [p.index] + [o.index for o in scene.parts if _rides_on(scene, o, p.index)]
+        T_level = T_world[:, p.index]
+        if len(riders) == 1:
+            T_level, tilt = level_at_rest(
+                T_level, p.T_world_part_scan[:3, :3], rest, T_world_cam[:3, 3]
+            )
+            levelled[p.index] = tilt
+        T_new, shift = settle_on_table(
+            T_level, T_world_cam[:3, 3], hulls[p.index], p.size, rest, others
+        )
         moved = T_new @ np.linalg.inv(T_world[:, p.index])  # (F, 4, 4), world frame
         T_cam[:, riders] = T_cam_world[None, None] @ (moved[:, None] @ T_world[:, riders])
         out[p.index] = shift
-    return out
+    return out, levelled
 
 
 def _rides_on(scene: SceneModel, part: PartModel, ancestor: int) -> bool:
@@ -525,7 +533,7 @@ def run_track(
 
     # 2b. A free part at rest stands on the table: its depth along the camera ray from contact.
     meshes = _meshes(scene)
-    settled = _settle(scene, T_cam, cam.T_world_cam, meshes, pins, tracked - set(unfound))
+    settled, levelled = _settle(scene, T_cam, cam.T_world_cam, meshes, pins, tracked - set(unfound))
     T_rigid[:, sorted(tracked)] = T_cam[:, sorted(tracked)]
 
     # 2c. Pieces the demo moves on their own.
@@ -692,6 +700,13 @@ def run_track(
         "settle_median_mm": {
             scene.parts[i].name: float(np.median(np.abs(d[d != 0])) * 1000) if d.any() else 0.0
             for i, d in sorted(settled.items())
+        },
+        "frames_levelled": {
+            scene.parts[i].name: int(np.count_nonzero(d)) for i, d in sorted(levelled.items())
+        },
+        "level_median_deg": {
+            scene.parts[i].name: float(np.median(d[d != 0])) if d.any() else 0.0
+            for i, d in sorted(levelled.items())
         },
         "frames_drifted": {
             p.name: int(drift[p.index].sum()) if p.index in drift else 0 for p in scene.parts

@@ -9,11 +9,18 @@ import numpy as np
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from pipeline.geometry import as_matrix
 from pipeline.task import Workspace
 from pipeline.track._assets import load_scene
-from pipeline.track.rest import SETTLE_MAX_M, hull_points, settle_on_table
+from pipeline.track.rest import (
+    LEVEL_MAX_DEG,
+    SETTLE_MAX_M,
+    hull_points,
+    level_at_rest,
+    settle_on_table,
+)
 
 BOX = hull_points(trimesh.creation.box((0.08, 0.06, 0.10)).vertices)  # centred on its origin
 
@@ -67,6 +74,56 @@ def test_moving_frames_far_floats_and_parts_on_others_are_left() -> None:
     assert settle_on_table(T, centre, BOX, 0.15, np.ones(5, bool), [beside])[1].all()
 
 
+def _turned(rotvec_deg: np.ndarray, R: np.ndarray) -> np.ndarray:
+    return Rotation.from_rotvec(np.radians(rotvec_deg)).as_matrix() @ R
+
+
+def _yaw_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    heading=st.floats(-180.0, 180.0),
+    off_deg=st.floats(0.2, 4.0),
+    cam=st.tuples(st.floats(-0.6, 0.6), st.floats(-0.8, -0.3), st.floats(0.3, 0.8)),
+)
+def test_a_rest_pose_off_across_its_ray_is_levelled_with_its_true_heading(
+    heading: float, off_deg: float, cam: tuple[float, float, float]
+) -> None:
+    centre = np.array(cam)
+    T = _at(0.02, -0.03, 0.05, F=1)
+    true_R = Rotation.from_euler("z", heading, degrees=True).as_matrix()
+    ray = T[0, :3, 3] - centre
+    ray /= np.linalg.norm(ray)
+    across = np.cross(ray, [1.0, 0.0, 0.0])  # an axis across the camera's ray
+    across /= np.linalg.norm(across)
+    T[0, :3, :3] = _turned(off_deg * across, true_R)  # what a monocular pose gets wrong
+    out, tilt = level_at_rest(T, np.eye(3), np.ones(1, bool), centre)
+    assert abs(out[0, 2, 2] - 1.0) < 1e-12  # up is up again
+    # First order in the error: a small residue of its square is left.
+    assert abs(_yaw_deg(out[0, :3, :3] @ true_R.T)) < 0.02 * off_deg**2 + 1e-6
+    np.testing.assert_allclose(out[0, :3, 3], T[0, :3, 3])  # turned about its origin
+    assert 0.0 < tilt[0] <= off_deg + 1e-9
+    # Without the camera its heading is the tracked one: the swing off it is all that goes.
+    kept, _ = level_at_rest(T, np.eye(3), np.ones(1, bool))
+    twist = Rotation.from_matrix(kept[0, :3, :3] @ T[0, :3, :3].T).as_rotvec()
+    assert abs(twist[2]) < 1e-12
+
+
+def test_levelling_leaves_a_turned_over_part_held_frames_and_the_scan_tilt() -> None:
+    scan_R = Rotation.from_euler("x", 30.0, degrees=True).as_matrix()  # it stood tilted in the scan
+    T = _at(0.0, 0.0, 0.05, F=3)
+    T[0, :3, :3] = _turned(np.array([2.0, -1.0, 0.0]), scan_R)  # at rest, 2.2 deg off its stance
+    T[1, :3, :3] = _turned(np.array([LEVEL_MAX_DEG + 20.0, 0.0, 0.0]), scan_R)  # turned over
+    T[2, :3, :3] = _turned(np.array([2.0, 0.0, 0.0]), scan_R)  # held in the hand
+    out, tilt = level_at_rest(T, scan_R, np.array([True, True, False]))
+    up = scan_R.T @ [0.0, 0.0, 1.0]  # the part's up, part frame
+    np.testing.assert_allclose(out[0, :3, :3] @ up, [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(out[1:], T[1:])
+    assert tilt[0] > 2.0 and not tilt[1:].any()
+
+
 def test_the_toy_at_rest_stands_on_the_table(staged_toy: Path) -> None:
     ws = Workspace.open(staged_toy)
     scene = load_scene(ws.assets_dir)
@@ -85,3 +142,6 @@ def test_the_toy_at_rest_stands_on_the_table(staged_toy: Path) -> None:
     assert report["frames_settled"][part.name] > 0.5 * before.sum()
     assert np.median(np.abs(low[before])) < 1e-6
     assert 0.0 < report["settle_median_mm"][part.name] < 20.0
+    # ... and upright as it stood in the scan (its frame has the scan's world axes).
+    assert report["frames_levelled"][part.name] > 0.5 * before.sum()
+    assert np.median(T[before, 2, 2]) > np.cos(np.radians(1e-6))
