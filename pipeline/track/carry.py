@@ -18,11 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation, Slerp
 
 from .hands import INDEX_TIP, THUMB_TIP
-from .smooth import true_runs
+from .smooth import quadratic_filter, true_runs
 
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
@@ -103,13 +102,6 @@ def _with_palm(T: F64, end: int, beside: int, K: F64, kp2d: F64) -> bool:
     )
 
 
-def _smooth(x: F64) -> F64:
-    """``(n, k)`` samples through a centred quadratic filter (jitter off, motion kept)."""
-    n = len(x)
-    w = min(SMOOTH_FRAMES, n if n % 2 else n - 1)
-    return np.asarray(savgol_filter(x, w, 2, axis=0), dtype=np.float64) if w >= 3 else x
-
-
 def carry_losses(
     T_cam_part: F64,
     valid: B,
@@ -186,7 +178,9 @@ def _carry_one(
     idx = frames[seen[last : nxt + 1]]
     palm = np.nanmean(kp2d[idx][:, list(PALM)], axis=1)  # (m, 2) px
     clamp = np.clip(frames, idx[0], idx[-1])
-    P = _smooth(np.stack([np.interp(clamp, idx, palm[:, k]) for k in range(2)], axis=1))
+    P = quadratic_filter(
+        np.stack([np.interp(clamp, idx, palm[:, k]) for k in range(2)], axis=1), SMOOTH_FRAMES
+    )
     c = T[[last, nxt], :3, 3]
     uv = (c @ K.T)[:, :2] / c[:, 2:3]
     d = uv[1] - uv[0]

@@ -29,11 +29,11 @@ from itertools import islice
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import savgol_filter
 
 from ._parallel import frame_pool, ordered_map
 from .appearance import DRIFT_SHARE, MIN_SAMPLES, Texture, hand_mask, pose_scores, usable_pixels
 from .articulation import Joint
+from .smooth import quadratic_filter
 
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
@@ -140,19 +140,6 @@ def _best_path(S: F64, step_deg: float) -> npt.NDArray[np.int64]:
     for f in range(F - 1, 0, -1):
         path[f - 1] = back[f, path[f]]
     return path
-
-
-def _smoothed(values: F64) -> F64:
-    """``(F,)`` joint values through a centred quadratic (Savitzky-Golay) filter.
-
-    The path's angles jitter by a grid step or two from frame to frame (on the faucet, +-3 deg
-    where the hand covers the handle); a hand turns a handle smoothly, and a quadratic
-    window follows that turn without lag. On the faucet the handle's p95 rotation error went
-    from 3.1 to 2.1 deg.
-    """
-    n = len(values)
-    w = min(SMOOTH_FRAMES, n if n % 2 else n - 1)
-    return np.asarray(savgol_filter(values, w, 2), np.float64) if w >= 3 else values
 
 
 def _subgrid(S: F64, path: npt.NDArray[np.int64]) -> F64:
@@ -355,7 +342,9 @@ def track_on_joint(
         if finite.any() and not finite.all():  # frames without a verdict: between their neighbours
             known = np.flatnonzero(finite)
             values = np.interp(rows, known, values[known])
-        values = _smoothed(values)
+        # The path jitters by a grid step or two under the hand (+-3 deg on the faucet); a
+        # hand turns a handle smoothly: the faucet handle's p95 went from 3.1 to 2.1 deg.
+        values = quadratic_filter(values, SMOOTH_FRAMES)
         ref = float(np.median(score[finite])) if finite.any() else np.nan
         # The images' angles must fit the frames better than the flow's, or the flow's stay.
         baseline = float(np.nanmedian(fit_score)) if np.isfinite(fit_score).any() else 0.0

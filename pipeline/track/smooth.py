@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
+from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation, Slerp
 
 F64 = npt.NDArray[np.float64]
@@ -261,6 +262,19 @@ def smooth_track(
         trans_dev=trans_dev,
         gap=dist,
     )
+
+
+def quadratic_filter(x: npt.ArrayLike, window: int) -> F64:
+    """``(n, ...)`` samples through a centred quadratic (Savitzky-Golay) filter along axis 0.
+
+    Jitter comes off, and a motion a quadratic follows over ``window`` frames stays as it is,
+    without the lag of an average. The window shrinks to the samples there are (an odd
+    number); under 3 samples they are returned as they are.
+    """
+    a = np.asarray(x, np.float64)
+    n = len(a)
+    w = min(window, n if n % 2 else n - 1)
+    return np.asarray(savgol_filter(a, w, 2, axis=0), np.float64) if w >= 3 else a
 
 
 def frames_to_nearest(mask: npt.ArrayLike) -> npt.NDArray[np.int64]:

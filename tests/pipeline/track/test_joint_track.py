@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from pipeline.track.appearance import Texture, pose_scores, texture_score, usable_pixels
 from pipeline.track.articulation import Joint
-from pipeline.track.joint_track import _smoothed, track_on_joint
+from pipeline.track.joint_track import track_on_joint
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 SKIN_BGR = (130, 160, 220)  # inside the tracker's skin range, like a hand
@@ -155,18 +155,3 @@ def test_batched_scores_match_one_at_a_time(yaw: float, x: float, z: float, seed
         one, k = texture_score(frame, T, tex, K)
         assert k == m
         assert (np.isnan(one) and np.isnan(b)) or abs(one - b) < 1e-9
-
-
-def test_the_angles_are_smoothed_without_lag() -> None:
-    """A minimum-jerk turn of 60 deg over 40 frames with +-3 deg of frame-to-frame jitter (what
-    the faucet's path gave under the hand): the filter takes out about half the error and
-    leaves a still joint and a steady turn exactly as they were."""
-    s = np.clip((np.arange(100) - 30) / 40, 0, 1)
-    truth = np.radians(60) * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    jitter = np.radians(np.random.default_rng(0).uniform(-3, 3, len(s)))
-    after = _smoothed(np.asarray(truth + jitter, np.float64)) - truth
-    assert np.sqrt(np.mean(after**2)) < 0.6 * np.sqrt(np.mean(jitter**2))
-    ramp = np.linspace(0.0, 1.0, 50, dtype=np.float64)
-    np.testing.assert_allclose(_smoothed(ramp), ramp, atol=1e-12)
-    np.testing.assert_allclose(_smoothed(np.full(20, 0.3)), 0.3, atol=1e-12)
-    np.testing.assert_allclose(_smoothed(np.array([0.1, 0.2])), [0.1, 0.2])  # too short to filter

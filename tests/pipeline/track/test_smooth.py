@@ -8,10 +8,12 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.track.hands import onset_and_stop
+from pipeline.track.joint_track import SMOOTH_FRAMES
 from pipeline.track.smooth import (
     confidence,
     frames_to_nearest,
     low_confidence_segments,
+    quadratic_filter,
     smooth_track,
     true_runs,
 )
@@ -179,3 +181,20 @@ def test_frames_to_nearest_is_the_distance_to_the_closest_true_frame(bits: list[
     for f in range(len(mask)):
         near = [abs(f - g) for g in np.flatnonzero(mask)]
         assert dist[f] == (min(near) if near else len(mask))
+
+
+def test_the_quadratic_filter_takes_jitter_off_a_turn_without_lag() -> None:
+    """A minimum-jerk turn of 60 deg over 40 frames with +-3 deg of frame-to-frame jitter (what
+    the faucet handle's angle path gave under the hand), through the joint track's window: the
+    filter takes out about half the error and leaves a still joint and a steady turn as they
+    were."""
+    s = np.clip((np.arange(100) - 30) / 40, 0, 1)
+    truth = np.radians(60) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    jitter = np.radians(np.random.default_rng(0).uniform(-3, 3, len(s)))
+    after = quadratic_filter(truth + jitter, SMOOTH_FRAMES) - truth
+    assert np.sqrt(np.mean(after**2)) < 0.6 * np.sqrt(np.mean(jitter**2))
+    ramp = np.linspace(0.0, 1.0, 50, dtype=np.float64)
+    np.testing.assert_allclose(quadratic_filter(ramp, SMOOTH_FRAMES), ramp, atol=1e-12)
+    np.testing.assert_allclose(quadratic_filter(np.full(20, 0.3), SMOOTH_FRAMES), 0.3, atol=1e-12)
+    # Too short to filter: as they were.
+    np.testing.assert_allclose(quadratic_filter([0.1, 0.2], SMOOTH_FRAMES), [0.1, 0.2])
