@@ -15,12 +15,13 @@ part, which may carry it.
 
 A free part at rest stands on the face it stood on in the scan unless it was
 turned over, so a rest pose within LEVEL_MAX_DEG of the scan's tilt is levelled
-to it (:func:`level_at_rest`): its heading about the table's normal stays as
-tracked, its tilt, which a few dozen features on a small part leave a degree or
-two loose, comes from the scan. A part with parts hanging from it keeps its
-tracked orientation: levelling the faucet's body took it from 0.18 to 0.07 deg,
-but its handle, tracked along its joint from the body, then sat 1.1 deg off its
-seat (0.7 before).
+to it (:func:`level_at_rest`): its tilt, which a few dozen features on a small
+part leave a degree or two loose, comes from the scan, and its heading about the
+table's normal is corrected by the share of that loose turn the camera sees (the
+toy went from 2.09 to 1.15 deg median, 1.29 from the tilt alone). A part with
+parts hanging from it keeps its tracked orientation: levelling the faucet's body
+took it from 0.18 to 0.07 deg, but its handle, tracked along its joint from the
+body, then sat 1.1 deg off its seat (0.7 before).
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ B = npt.NDArray[np.bool_]
 SETTLE_MAX_M = 0.015  # the largest float (or sink) mended, in metres ...
 SETTLE_SIZE_SHARE = 0.1  # ... and as a share of the part's size
 MIN_DESCENT = 0.25  # a ray this close to level (|z| of its direction) says little about height
-LEVEL_MAX_DEG = 8.0  # a rest pose tilted further than this from the scan's was turned over
+LEVEL_MAX_DEG = 5.0  # a rest pose tilted further than this from the scan's was turned over
+# (or stands on a slope); the examples' rest tilts are 0.02-0.9 deg (median per part)
 
 
 def hull_points(vertices: F64) -> F64:
@@ -63,7 +65,7 @@ def level_at_rest(
     its turn about the ray itself is seen. So the heading is corrected by the part of the
     removed tilt that lay along the ray: with ``e`` that tilt's rotation vector and ``d``
     the ray, the pose was off by ``w + a z`` for some ``w`` across ``d``, and
-    ``a = (e . d) / (z . d)``.
+    ``a = (e . d) / (z . d)``: at most ``|e| / MIN_DESCENT``, which ``max_deg`` bounds.
 
     Args:
         T_world_part: ``(F, 4, 4)`` the part's track, world frame (z up).
