@@ -38,7 +38,9 @@ def _drag(
             cb(viser.TransformControlsEvent(client=None, client_id=None, target=gizmo, phase=phase))  # type: ignore[arg-type]
 
 
-def _wait(predicate, timeout: float = 20.0) -> None:
+def _wait(predicate, timeout: float = 120.0) -> None:
+    """Poll ``predicate`` until it holds; the background jobs here (planning four placements,
+    loading a robot) took 21-22 s on a slow 2-core machine, so the bound is generous."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
