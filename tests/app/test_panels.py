@@ -40,7 +40,7 @@ def _drag(
 
 def _wait(predicate, timeout: float = 120.0) -> None:
     """Poll ``predicate`` until it holds; the background jobs here (planning four placements,
-    loading a robot) took 21-22 s on a slow 2-core machine, so the bound is generous."""
+    loading a robot) took 21-25 s on a slow 2-core machine, so the bound is generous."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
