@@ -23,7 +23,7 @@ from ..errors import R2R2RError
 from ..progress import ProgressFn, report
 from ._assets import SceneModel
 from .camera import calibrate
-from .follow import KEY_MIN, Tracker, TrackerSettings, track_back
+from .follow import KEY_MIN, Tracker, TrackerSettings, load_surfaces, track_back
 from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
@@ -183,7 +183,8 @@ def raw_pass(
     samples = _sample_frames(info, CALIBRATION_FRAMES)
     cal = calibrate(samples, scene, K, fit_focal=fit_focal)
     K = cal.K
-    tracker = Tracker(scene, K, settings, T_cam_world=cal.table)
+    surfaces = load_surfaces(scene)  # shared with the tracks back from a re-find
+    tracker = Tracker(scene, K, settings, T_cam_world=cal.table, surfaces=surfaces)
     detector = HandDetector(max_hands=max_hands)
     # MediaPipe runs in its own thread, beside the tracking (its graph releases the GIL):
     # one frame's hands are found while the next frames' parts are tracked.
@@ -244,7 +245,7 @@ def raw_pass(
                 frames = [(gray, bgr)] + [(g, b) for k, g, b in reversed(kept) if k >= start]
                 back = track_back(
                     scene, K, i, o.T_cam_part, frames, settings, cal.table,
-                    skin_like=tracker.tracks[i].skin_like,
+                    skin_like=tracker.tracks[i].skin_like, surfaces=surfaces,
                 )  # fmt: skip
                 for k, ob in zip(range(f - 1, -1, -1), back, strict=False):
                     assert ob.T_cam_part is not None

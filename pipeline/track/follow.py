@@ -25,7 +25,7 @@ hand covers is most often partly in view through much of the loss.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -130,6 +130,17 @@ class TrackerSettings:
     max_points: int = 250
 
 
+def load_surfaces(
+    scene: SceneModel, parts: Sequence[int] | None = None
+) -> dict[int, PartSurface | None]:
+    """The meshes :class:`Tracker` casts flow points onto, per part index (None: no mesh)."""
+    return {
+        p.index: PartSurface.load(p.mesh_path)
+        for p in scene.parts
+        if parts is None or p.index in parts
+    }
+
+
 class Tracker:
     """Tracks every part of a scene through the frames of one static-camera video."""
 
@@ -140,6 +151,7 @@ class Tracker:
         settings: TrackerSettings | None = None,
         T_cam_world: F64 | None = None,
         parts: list[int] | None = None,
+        surfaces: Mapping[int, PartSurface | None] | None = None,
     ) -> None:
         """Set up matchers and per-part state.
 
@@ -150,6 +162,8 @@ class Tracker:
             T_cam_world: ``(4, 4)`` the table (world) frame in the camera, when known: poses
                 below the table are then re-matched or rejected.
             parts: Indices of the parts to track (default: all of them).
+            surfaces: The parts' meshes from :func:`load_surfaces`, when already loaded
+                (default: loaded here).
         """
         chosen = [p for p in scene.parts if parts is None or p.index in parts]
         self.scene = scene
@@ -168,7 +182,8 @@ class Tracker:
             for p in chosen
             if p.parent is not None
         }
-        self.surfaces = {p.index: PartSurface.load(p.mesh_path) for p in chosen}
+        loaded = load_surfaces(scene, [p.index for p in chosen]) if surfaces is None else surfaces
+        self.surfaces = {p.index: loaded.get(p.index) for p in chosen}
         self._hull = {
             p.index: (
                 s.vertices[:: max(1, len(s.vertices) // 500)]
@@ -647,6 +662,7 @@ def track_back(
     settings: TrackerSettings | None = None,
     T_cam_world: F64 | None = None,
     skin_like: bool | None = None,
+    surfaces: Mapping[int, PartSurface | None] | None = None,
 ) -> list[Observation]:
     """Part ``i`` tracked backwards from a pose found after a loss.
 
@@ -667,6 +683,7 @@ def track_back(
         skin_like: Whether the part is skin-coloured, as the forward track judged it at the
             part's first pose. It is not judged here, where a hand may be on the part: None
             keeps the colour test.
+        surfaces: The parts' meshes (:func:`load_surfaces`), when already loaded.
 
     Returns:
         One observation per frame after the first, newest first, up to the first frame
@@ -675,7 +692,7 @@ def track_back(
     """
     if not frames:
         return []
-    tracker = Tracker(scene, K, settings, T_cam_world=T_cam_world, parts=[i])
+    tracker = Tracker(scene, K, settings, T_cam_world=T_cam_world, parts=[i], surfaces=surfaces)
     tracker.tracks[i].skin_like = bool(skin_like)
     if not tracker.start(i, T_cam_part, *frames[0]):
         return []

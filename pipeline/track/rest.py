@@ -11,7 +11,10 @@ frame): its image barely moves, and the depth PnP left loose is fixed by
 contact. A part further above (or into) the table than SETTLE_MAX_M, or than
 SETTLE_SIZE_SHARE of its size, is left alone: it stands on something else, or
 its track is wrong in a way contact does not mend; so is one above another
-part, which may carry it.
+part, which may carry it. A measured pose sinking a part more than SINK_MAX_M
+into the table is no evidence at all (:func:`depth_under_table`): on the full
+mug example the hand's fingers took the flow points with them as they closed
+over the mug at rest, and its pose sank 2.3 cm in two frames before it was lost.
 
 A free part at rest stands on the face it stood on in the scan unless it was
 turned over, so a rest pose within LEVEL_MAX_DEG of the scan's tilt is levelled
@@ -37,6 +40,7 @@ B = npt.NDArray[np.bool_]
 SETTLE_MAX_M = 0.015  # the largest float (or sink) mended, in metres ...
 SETTLE_SIZE_SHARE = 0.1  # ... and as a share of the part's size
 MIN_DESCENT = 0.25  # a ray this close to level (|z| of its direction) says little about height
+SINK_MAX_M = 0.01  # a measured pose putting a part deeper under the table is false (drifted)
 LEVEL_MAX_DEG = 5.0  # a rest pose tilted further than this from the scan's was turned over
 # (or stands on a slope); the examples' rest tilts are 0.02-0.9 deg (median per part)
 
@@ -97,6 +101,20 @@ def level_at_rest(
                 Rotation.from_rotvec(yaw[:, None] * [0.0, 0.0, 1.0]).as_matrix() @ T[ok, :3, :3]
             )
     return T, np.where(ok, tilt, 0.0)
+
+
+def depth_under_table(T_world_part: F64, hull: F64) -> F64:
+    """``(F,)`` how deep (m) each pose puts the part's lowest point under the table (< 0: above).
+
+    Args:
+        T_world_part: ``(F, 4, 4)`` poses, world frame (z up, the table at 0).
+        hull: ``(H, 3)`` :func:`hull_points` of the part's mesh, part frame.
+    """
+    T = np.asarray(T_world_part, np.float64)
+    if not len(hull):
+        return np.full(len(T), -np.inf)
+    z = np.asarray(hull, np.float64) @ T[:, 2, :3].T + T[:, 2, 3]  # (H, F)
+    return -z.min(axis=0)
 
 
 def settle_on_table(

@@ -46,7 +46,7 @@ from .hands import (
 )
 from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
-from .rest import hull_points, level_at_rest, settle_on_table
+from .rest import SINK_MAX_M, depth_under_table, hull_points, level_at_rest, settle_on_table
 from .smooth import (
     SmoothedTrack,
     confidence,
@@ -167,6 +167,31 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
                 scores[i][f], samples[i][f] = s, n
     out = {i: drifted(s, samples[i], raw.measured[:, i]) for i, s in scores.items()}
     return {i: m for i, m in out.items() if m.any()}
+
+
+def _sunk(
+    raw: RawTrack, scene: SceneModel, meshes: list[tuple[F64, npt.NDArray[np.int64]] | None]
+) -> dict[int, B]:
+    """Per free part, ``(F,)`` measured frames whose pose sinks it over SINK_MAX_M into the
+    table the calibration placed (none without a table fit).
+
+    A part on a parent is left out, as in :func:`_drift`: its joint holds it, and the mesh of
+    a piece carved off its parent is rough underneath (the drawer's dipped 12 mm under the
+    table in a track 0.5% of its size off the truth).
+    """
+    if not len(raw.table):
+        return {}
+    T_world_cam = np.linalg.inv(raw.table[0])
+    out: dict[int, B] = {}
+    for p in scene.parts:
+        mesh = meshes[p.index]
+        if mesh is None or p.parent is not None:
+            continue
+        depth = depth_under_table(T_world_cam @ raw.T_cam_part[:, p.index], hull_points(mesh[0]))
+        sunk = raw.measured[:, p.index] & (depth > SINK_MAX_M)
+        if sunk.any():
+            out[p.index] = sunk
+    return out
 
 
 def _along_joint(
@@ -470,11 +495,18 @@ def run_track(
     report(progress, STAGE, F, F, "smoothing")
 
     # 2. Temporal processing in the camera frame, the camera in the world, user edits;
-    # poses whose texture does not match the frame (drifted onto the hand) are dropped.
+    # poses whose texture does not match the frame (drifted onto the hand), or that sink
+    # the part into the table, are dropped.
     hand_names = _hand_names(task)
     kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
+    meshes = _meshes(scene)
     drift = _drift(info, scene, raw, K, kp2d)
-    smoothed = _smooth_all(raw, scene.parts, {}, drift)
+    sunk = _sunk(raw, scene, meshes)
+    dropped: dict[int, B] = {}
+    for masks in (drift, sunk):
+        for i, m in masks.items():
+            dropped[i] = dropped[i] | m if i in dropped else m
+    smoothed = _smooth_all(raw, scene.parts, {}, dropped)
     T_cam = np.stack([s.T for s in smoothed], axis=1)
     weight = raw.inliers.mean(axis=0)
     static = {
@@ -498,7 +530,7 @@ def run_track(
     T_cam_world = np.asarray(np.linalg.inv(cam.T_world_cam), dtype=np.float64)
     pins, bad = _user_edits(task, scene, F, T_cam_world)
     if pins or bad:
-        for i, m in drift.items():
+        for i, m in dropped.items():
             bad[i] = bad[i] | m if i in bad else m
         smoothed = _smooth_all(raw, scene.parts, pins, bad)
         T_cam = np.stack([s.T for s in smoothed], axis=1)
@@ -532,7 +564,6 @@ def run_track(
             carried[span.start : span.stop, p.index] = True
 
     # 2b. A free part at rest stands on the table: its depth along the camera ray from contact.
-    meshes = _meshes(scene)
     settled, levelled = _settle(scene, T_cam, cam.T_world_cam, meshes, pins, tracked - set(unfound))
     T_rigid[:, sorted(tracked)] = T_cam[:, sorted(tracked)]
 
@@ -710,6 +741,9 @@ def run_track(
         },
         "frames_drifted": {
             p.name: int(drift[p.index].sum()) if p.index in drift else 0 for p in scene.parts
+        },
+        "frames_sunk": {
+            p.name: int(sunk[p.index].sum()) if p.index in sunk else 0 for p in scene.parts
         },
         "mean_confidence": mean_conf,
         "camera_source": cam.source,

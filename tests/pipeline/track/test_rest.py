@@ -17,6 +17,7 @@ from pipeline.track._assets import load_scene
 from pipeline.track.rest import (
     LEVEL_MAX_DEG,
     SETTLE_MAX_M,
+    depth_under_table,
     hull_points,
     level_at_rest,
     settle_on_table,
@@ -54,6 +55,25 @@ def test_a_floating_part_is_slid_along_its_ray_onto_the_table(
     assert np.allclose(moved / np.linalg.norm(moved), ray, atol=1e-9)  # the same image point
     assert np.sign(shift[0]) == np.sign(float_mm) or abs(float_mm) < 1e-9  # away when floating
     assert np.allclose(out[:, :3, :3], T[:, :3, :3])
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    rotvec=st.tuples(*(st.floats(-3.0, 3.0),) * 3),
+    xy=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3)),
+    sink_mm=st.floats(-30.0, 30.0),
+)
+def test_depth_under_table_is_how_far_the_lowest_corner_is_below_it(
+    rotvec: tuple[float, float, float], xy: tuple[float, float], sink_mm: float
+) -> None:
+    R = Rotation.from_rotvec(rotvec).as_matrix()
+    corners = np.array(trimesh.creation.box((0.08, 0.06, 0.10)).vertices) @ R.T
+    T = _at(*xy, float(-corners[:, 2].min()) - sink_mm / 1000, F=2)  # lowest corner sink_mm down
+    T[:, :3, :3] = R
+    T[1, 2, 3] += 0.2  # lifted 20 cm
+    depth = depth_under_table(T, BOX)
+    assert np.allclose(depth, [sink_mm / 1000, sink_mm / 1000 - 0.2], atol=1e-9)
+    assert np.isneginf(depth_under_table(T, np.zeros((0, 3)))).all()  # no mesh: never under
 
 
 def test_moving_frames_far_floats_and_parts_on_others_are_left() -> None:

@@ -139,6 +139,39 @@ def test_rerun_honours_fixes_and_bad_ranges_from_the_cache(toy: Workspace, tmp_p
         run_track(ws)
 
 
+def test_a_measured_pose_sinking_a_part_into_the_table_is_dropped(
+    toy: Workspace, tmp_path: Path
+) -> None:
+    from pipeline.track._raw import RawTrack
+
+    ws = _copy(toy, tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrackWarning)
+        run_track(ws)
+        before = np.load(ws.track_dir / "track.npz")["T_world_part"][:, 0]
+        # The hand closing on the toy takes its flow points down with it: 3 frames sink 12-20
+        # mm before the pick, 3 more 15-40 mm before it is lost in the hand.
+        sunk = json.loads((ws.track_dir / "report.json").read_text())["frames_sunk"]["toy"]
+        assert sunk > 0
+        cache = ws.cache_dir / "track_raw.npz"
+        key = str(np.load(cache)["key"])
+        raw = RawTrack.load(cache, key)
+        assert raw is not None and len(raw.table) and raw.measured[20:23, 0].all()
+        # Frames 20-22, the toy at rest before its pick, 3 cm down into the table.
+        down = np.linalg.inv(raw.table[0]) @ raw.T_cam_part[20:23, 0]
+        down[:, 2, 3] -= 0.03
+        raw.T_cam_part[20:23, 0] = raw.table[0] @ down
+        raw.save(cache, key)
+        result = run_track(ws)
+    assert result.cached
+    report = json.loads((ws.track_dir / "report.json").read_text())
+    assert report["frames_sunk"]["toy"] == sunk + 3
+    after = np.load(ws.track_dir / "track.npz")
+    assert not after["valid"][20:23, 0].any()
+    # Filled from its neighbours, where it stood: not 3 cm down.
+    assert np.abs(after["T_world_part"][20:23, 0, 6] - before[20:23, 6]).max() < 0.003
+
+
 def test_a_part_mostly_of_low_confidence_is_warned_of(toy: Workspace, tmp_path: Path) -> None:
     ws = _copy(toy, tmp_path)
     with warnings.catch_warnings():
