@@ -167,6 +167,7 @@ def track_on_joint(
     size: float,
     contact: npt.ArrayLike | None = None,
     ignore: B | None = None,
+    T_cam_child: F64 | None = None,
 ) -> JointTrack | None:
     """Track a child along its revolute joint by its texture.
 
@@ -186,10 +187,13 @@ def track_on_joint(
             point, or None.
         ignore: ``(F,)`` frames whose image is no evidence (marked bad by the user): their
             angles follow their neighbours'.
+        T_cam_child: ``(F, 4, 4)`` the child's own (flow) track, or None.
 
     Returns:
-        The track, or None when the joint is not revolute, the texture gives no verdict,
-        or its angles fit the frames no better than the flow's joint does.
+        The track, or None when the joint is not revolute or the texture gives no verdict.
+        When its angles fit the frames no better than the flow's joint does, the flow's
+        joint (``values_source`` ``"flow"``) if its poses fit them better than the child's
+        own track, else None.
     """
     if joint.type != "revolute":
         return None
@@ -321,17 +325,22 @@ def track_on_joint(
         fit_score = np.full(F, np.nan)
         fitted = T_cam_parent @ joint.motion(seed) @ T_parent_child_scan
 
+        fit_samples = np.zeros(F, np.int64)
+        own_score = np.full(F, np.nan)  # the child's own track's
+        own = fitted if T_cam_child is None else np.asarray(T_cam_child, np.float64)
+
         def scored(
             item: tuple[int, npt.NDArray[np.uint8]],
-        ) -> tuple[int, F64, npt.NDArray[np.int64], float]:
+        ) -> tuple[int, F64, npt.NDArray[np.int64], F64, npt.NDArray[np.int64]]:
             f, bgr = item
             usable = view(f, bgr)
             s, k = scores(f, bgr, usable, origin, grid)
-            return f, s, k, pose_scores(bgr, usable, fitted[f][None], tex, K, min_samples)[0][0]
+            fs, fn = pose_scores(bgr, usable, np.stack([fitted[f], own[f]]), tex, K, min_samples)
+            return f, s, k, fs, fn
 
         posed_frames = ((f, bgr) for f, bgr in islice(enumerate(frames()), F) if ok[f])
-        for f, s, k, fs in ordered_map(pool, scored, posed_frames):
-            S[f], n[f], fit_score[f] = s, k, fs
+        for f, s, k, fs, fn in ordered_map(pool, scored, posed_frames):
+            S[f], n[f], fit_score[f], own_score[f], fit_samples[f] = s, k, fs[0], fs[1], fn[0]
         if not np.isfinite(S).any():
             return None
         path = _best_path(S, STEP_DEG)
@@ -349,7 +358,15 @@ def track_on_joint(
         # The images' angles must fit the frames better than the flow's, or the flow's stay.
         baseline = float(np.nanmedian(fit_score)) if np.isfinite(fit_score).any() else 0.0
         if not ref > baseline:
-            return None
+            # The flow's joint then, if it explains the frames better than the child's own
+            # track, which runs off in depth under the hand (the full-size faucet's handle: 8
+            # cm and 128 deg p95 on its own track, 18 deg at worst on the flow's joint).
+            own_ref = float(np.nanmedian(own_score)) if np.isfinite(own_score).any() else 0.0
+            if T_cam_child is None or not baseline > own_ref:
+                return None
+            finite = np.isfinite(fit_score)
+            seen = finite & (np.nan_to_num(fit_score, nan=-np.inf) >= DRIFT_SHARE * baseline)
+            return JointTrack(joint, fit_score, fit_samples, seen)
         seen = finite & (np.nan_to_num(score, nan=-np.inf) >= DRIFT_SHARE * ref)
         refined = replace(joint, origin=origin, values=values, values_source="texture")
         if abs(values.min()) > abs(values.max()):

@@ -217,6 +217,7 @@ def _along_joint(
     return track_on_joint(
         lambda: iter_frames(info), T_cam[:, parent.index], smoothed[parent.index].valid, joint,
         T_pc_scan, texture, K, kp2d, child.size, _contact(parent, child, T_pc_scan, texture), bad,
+        T_cam[:, child.index],
     )  # fmt: skip
 
 

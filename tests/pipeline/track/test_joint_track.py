@@ -155,3 +155,20 @@ def test_batched_scores_match_one_at_a_time(yaw: float, x: float, z: float, seed
         one, k = texture_score(frame, T, tex, K)
         assert k == m
         assert (np.isnan(one) and np.isnan(b)) or abs(one - b) < 1e-9
+
+
+def test_the_flows_joint_stands_when_the_texture_cannot_beat_it() -> None:
+    """The flow's joint exact (the true hinge and angles): the texture's angles fit no better.
+    The child's own track run 3 cm deep (as under a hand) fits worse still, so the flow's
+    joint is returned to drive the child; without that track there is nothing to beat."""
+    s = _scene(3)
+    F = len(s["angles"])
+    exact = replace(s["joint"], origin=s["hinge"].copy(), values=s["angles"].copy())
+    own = s["truth"].copy()
+    own[:, 2, 3] += 0.03
+    args = (s["T_cam_parent"], np.ones(F, bool), exact, s["T_pc_scan"], s["tex"], K, s["hands"])
+    out = track_on_joint(lambda: s["frames"], *args, 0.124, None, None, own)
+    assert out is not None and out.joint.values_source == "flow"
+    np.testing.assert_allclose(out.joint.values, s["angles"])
+    assert out.seen.mean() > 0.9
+    assert track_on_joint(lambda: s["frames"], *args, 0.124) is None
