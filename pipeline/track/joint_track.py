@@ -360,7 +360,7 @@ def track_on_joint(
         if not ref > baseline:
             # The flow's joint then, if it explains the frames better than the child's own
             # track, which runs off in depth under the hand (the full-size faucet's handle: 8
-            # cm and 128 deg p95 on its own track, 18 deg at worst on the flow's joint).
+            # cm off and 128 deg p95 on its own track, 18.9 deg p95 on the flow's joint).
             own_ref = float(np.nanmedian(own_score)) if np.isfinite(own_score).any() else 0.0
             if T_cam_child is None or not baseline > own_ref:
                 return None
