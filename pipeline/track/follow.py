@@ -44,6 +44,7 @@ from .initialise import (
     reprojection_errors,
     solve_pose,
 )
+from .rest import depth_under_table
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -544,8 +545,7 @@ class Tracker:
     def _sink(self, i: int, T_cam_part: F64) -> float:
         """How deep (m, > 0) ``T_cam_part`` puts part ``i``'s lowest point under the table."""
         assert self.T_world_cam is not None
-        M = self.T_world_cam @ T_cam_part
-        return float(-(self._hull[i] @ M[2, :3] + M[2, 3]).min())
+        return float(depth_under_table((self.T_world_cam @ T_cam_part)[None], self._hull[i])[0])
 
     def _reanchor_on_table(
         self, gray: npt.NDArray[np.uint8], i: int, T_cam_part: F64, obs: dict[int, Observation]

@@ -108,7 +108,7 @@ def depth_under_table(T_world_part: F64, hull: F64) -> F64:
 
     Args:
         T_world_part: ``(F, 4, 4)`` poses, world frame (z up, the table at 0).
-        hull: ``(H, 3)`` :func:`hull_points` of the part's mesh, part frame.
+        hull: ``(H, 3)`` points of the part's mesh, part frame (its :func:`hull_points` suffice).
     """
     T = np.asarray(T_world_part, np.float64)
     if not len(hull):

@@ -169,9 +169,12 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
     return {i: m for i, m in out.items() if m.any()}
 
 
-def _sunk(
-    raw: RawTrack, scene: SceneModel, meshes: list[tuple[F64, npt.NDArray[np.int64]] | None]
-) -> dict[int, B]:
+def _hulls(meshes: list[tuple[F64, npt.NDArray[np.int64]] | None]) -> list[F64]:
+    """Per part, :func:`.rest.hull_points` of its mesh (``(0, 3)`` without one)."""
+    return [hull_points(m[0]) if m is not None else np.zeros((0, 3)) for m in meshes]
+
+
+def _sunk(raw: RawTrack, scene: SceneModel, hulls: list[F64]) -> dict[int, B]:
     """Per free part, ``(F,)`` measured frames whose pose sinks it over SINK_MAX_M into the
     table the calibration placed (none without a table fit).
 
@@ -184,10 +187,9 @@ def _sunk(
     T_world_cam = np.linalg.inv(raw.table[0])
     out: dict[int, B] = {}
     for p in scene.parts:
-        mesh = meshes[p.index]
-        if mesh is None or p.parent is not None:
+        if not len(hulls[p.index]) or p.parent is not None:
             continue
-        depth = depth_under_table(T_world_cam @ raw.T_cam_part[:, p.index], hull_points(mesh[0]))
+        depth = depth_under_table(T_world_cam @ raw.T_cam_part[:, p.index], hulls[p.index])
         sunk = raw.measured[:, p.index] & (depth > SINK_MAX_M)
         if sunk.any():
             out[p.index] = sunk
@@ -249,7 +251,7 @@ def _settle(
     scene: SceneModel,
     T_cam: F64,
     T_world_cam: F64,
-    meshes: list[tuple[F64, npt.NDArray[np.int64]] | None],
+    hulls: list[F64],
     pins: dict[int, dict[int, F64]],
     parts: set[int],
 ) -> tuple[dict[int, F64], dict[int, F64]]:
@@ -266,7 +268,6 @@ def _settle(
     F = len(T_cam)
     T_world = T_world_cam[None, None] @ T_cam
     T_cam_world = np.linalg.inv(T_world_cam)
-    hulls = [hull_points(m[0]) if m is not None else np.zeros((0, 3)) for m in meshes]
     out: dict[int, F64] = {}
     levelled: dict[int, F64] = {}
     for p in scene.parts:
@@ -501,8 +502,9 @@ def run_track(
     hand_names = _hand_names(task)
     kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
     meshes = _meshes(scene)
+    hulls = _hulls(meshes)
     drift = _drift(info, scene, raw, K, kp2d)
-    sunk = _sunk(raw, scene, meshes)
+    sunk = _sunk(raw, scene, hulls)
     dropped: dict[int, B] = {}
     for masks in (drift, sunk):
         for i, m in masks.items():
@@ -565,7 +567,7 @@ def run_track(
             carried[span.start : span.stop, p.index] = True
 
     # 2b. A free part at rest stands on the table: its depth along the camera ray from contact.
-    settled, levelled = _settle(scene, T_cam, cam.T_world_cam, meshes, pins, tracked - set(unfound))
+    settled, levelled = _settle(scene, T_cam, cam.T_world_cam, hulls, pins, tracked - set(unfound))
     T_rigid[:, sorted(tracked)] = T_cam[:, sorted(tracked)]
 
     # 2c. Pieces the demo moves on their own.
