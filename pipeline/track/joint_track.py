@@ -12,10 +12,10 @@ So the axis comes from the joint fit (:mod:`.articulation`), which the
 rotations alone give well. The hinge point, which the drifting translations
 cannot give, comes from the texture: a grid around the child and a finer one
 around its contact with the parent are scored on a few turned frames (the best
-angle near the fit's, a pose that hides the child under the hand counting for
-less), the best refined by a pattern search; the candidates are then compared
-on frames spread over the whole video, where the true hinge stood out on four
-scans of the faucet when the few frames alone did not. The angle per frame
+angle near the fit's), the best and the priors (the fit's hinge, the contact)
+refined by a pattern search; the candidates are then compared on frames spread
+over the whole video, where the true hinge stood out on four scans of the faucet
+when the few frames alone did not. The angle per frame
 comes from the score over an angle grid, chosen jointly over the video by
 dynamic programming with a cost on turning, so a frame that shows little of
 the part follows its neighbours.
@@ -243,15 +243,11 @@ def track_on_joint(
         T_cam_child0 = T_cam_parent @ T_parent_child_scan
         held: dict[int, tuple[float, int, npt.NDArray[np.uint8], B]] = {}  # span -> clearest frame
         checked: dict[int, tuple[npt.NDArray[np.uint8], B]] = {}
-        first = int(posed[0])
-        n_ref = 1.0  # the child's samples in the first frame, unturned and (likely) unhidden
         last = max([*span_of, *check]) if span_of else -1
         wanted = islice(enumerate(frames() if span_of else ()), last + 1)
         for f, bgr, usable in ordered_map(pool, viewed, wanted):
             if usable is None:
                 continue
-            if f == first:
-                n_ref = max(1.0, float(scores(f, bgr, usable, c, np.zeros(1))[1][0]))
             if f in check:
                 checked[f] = (bgr, usable)
             k = span_of.get(f)
@@ -261,16 +257,14 @@ def track_on_joint(
                     held[k] = (clear, f, bgr, usable)
         offsets = np.radians(np.arange(-SEARCH_SPAN_DEG, SEARCH_SPAN_DEG + 1e-9, SEARCH_STEP_DEG))
 
-        def weighted(
-            f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64
-        ) -> F64:
-            s, n = scores(f, bgr, usable, origin, angles)
-            return s * np.minimum(1.0, n / n_ref)  # a pose hiding the child explains less of it
-
+        # Hinges are compared by the texture score alone, with no discount for samples the
+        # hand hides: under the hand the true pose shows a quarter of the child, and a
+        # discount had a hinge 8-9 cm off win on two faucet scans, whose poses swing the
+        # child out from under the hand onto pixels that match it worse.
         def total(origin: F64) -> float:
             def best(k: int) -> float:
                 _, f, bgr, usable = held[k]
-                s = weighted(f, bgr, usable, origin, seed[f] + offsets)
+                s = scores(f, bgr, usable, origin, seed[f] + offsets)[0]
                 return float(np.nanmax(s)) if np.isfinite(s).any() else 0.0
 
             return sum(pool.map(best, sorted(held)))
@@ -282,7 +276,7 @@ def track_on_joint(
 
         def explained(origin: F64) -> float:
             S = np.stack(
-                list(pool.map(lambda f: weighted(f, *checked[f], origin, coarse), sorted(checked)))
+                list(pool.map(lambda f: scores(f, *checked[f], origin, coarse)[0], sorted(checked)))
             )
             path = _best_path(S, CHECK_STEP_DEG)
             turn = TURN_COST * CHECK_STEP_DEG * float(np.abs(np.diff(path)).sum())
@@ -308,8 +302,10 @@ def track_on_joint(
             )
             hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
             ranked = sorted(((total(q), i) for i, q in enumerate(hinges)), reverse=True)
-            # The best few, and the last prior (the contact, when there is one).
-            starts = {i for _, i in ranked[:HINGE_STARTS]} | {len(priors) - 1}
+            # The best few, and the priors: the score peaks sharply at the hinge (1.6 cm off
+            # put a full-size faucet handle turned 57 deg on the wrong pixels), and on one scan
+            # the fit's hinge was that close while the grid's nodes, 3 cm apart, all missed.
+            starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
             value = {i: t for t, i in ranked}
             found = [
                 _pattern_search(total, hinges[i], value[i], e1, e2, spacing / 2)[1] for i in starts
