@@ -5,6 +5,8 @@ rotation error median <= 1 deg and p95 <= 3 deg; translation error median <=
 2% of the object size; frames without a pose < 2%; grasped part right (both
 hands in the bimanual task); grasp frame within 3 frames; joint axis error <=
 3 deg and the right type; speed >= 10 fps (2 cores, 640x480, hands included).
+Also the true hinge point's distance from a revolute joint's estimated axis
+(no target: a handle's poses follow from it).
 
 The assets come from ``pipeline.reconstruct`` when it is installed, else from
 the ground-truth fixture ``tests/pipeline/track/gt_assets.py`` (said in the
@@ -207,10 +209,16 @@ def evaluate(ws: Workspace) -> dict:
         a = R @ np.asarray(est["axis_world"]) / np.linalg.norm(est["axis_world"])
         b = np.asarray(j["axis_world"]) / np.linalg.norm(j["axis_world"])
         ang = float(np.degrees(np.arccos(np.clip(abs(a @ b), -1, 1))))
+        hinge_mm = None
+        if j["type"] == "revolute" and est["type"] == "revolute":
+            # How far the estimated axis line passes from the true hinge point.
+            d = s * R @ np.asarray(est["origin_world"]) + t - np.asarray(j["origin_world"])
+            hinge_mm = 1000 * float(np.linalg.norm(d - a * (a @ d)))
         out["joints"][j["child"]] = {
             "type_ok": est["type"] == j["type"],
             "axis_err_deg": ang,
             "type": est["type"],
+            "hinge_mm": hinge_mm,
         }
     return out
 
@@ -270,6 +278,7 @@ def main() -> int:
         )
         j = " ".join(
             f"{c}:{v.get('type')}/{v['axis_err_deg']:.2f}deg"
+            + (f"/hinge {v['hinge_mm']:.0f} mm" if v.get("hinge_mm") is not None else "")
             if v["axis_err_deg"] is not None
             else f"{c}:missing"
             for c, v in res["joints"].items()
@@ -322,6 +331,13 @@ def main() -> int:
     print(
         f"  joint axis error       {max(jerr) if jerr else float('nan'):6.2f} deg   (target <= 3), types right: {jtype}"
     )
+    hinge = [
+        v["hinge_mm"] for r in results.values() for v in r["joints"].values() if v.get("hinge_mm")
+    ]
+    if hinge:
+        print(
+            f"  hinge point error      {max(hinge):6.1f} mm    (revolute: the axis line from the true hinge)"
+        )
     print(
         f"  speed (wall)           {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; the raw pass; machine shared with other jobs)"
     )
