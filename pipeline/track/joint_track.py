@@ -50,7 +50,7 @@ SEARCH_SPAN_DEG = 20.0  # in the hinge search, angles this far either side of th
 SEARCH_STEP_DEG = 4.0
 MARGIN_DEG = 15.0  # the angle grid reaches this far beyond the fit's range
 STEP_DEG = 1.5
-TURN_COST = 0.01  # score per degree of turn between frames
+TURN_COST = 0.02  # score per degree of turn between frames (0.01 let a leaving hand pull a handle 20 deg back)
 SMOOTH_FRAMES = 9  # window of the quadratic filter over the angles the path picked
 
 
