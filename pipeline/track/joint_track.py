@@ -15,10 +15,9 @@ around its contact with the parent are scored on a few turned frames (the best
 angle near the fit's), the best and the priors (the fit's hinge, the contact)
 refined by a pattern search; the candidates are then compared on frames spread
 over the whole video, where the true hinge stood out on four scans of the faucet
-when the few frames alone did not. The angle per frame
-comes from the score over an angle grid, chosen jointly over the video by
-dynamic programming with a cost on turning, so a frame that shows little of
-the part follows its neighbours.
+when the few frames alone did not. The angle per frame comes from the score over
+an angle grid, chosen jointly over the video by dynamic programming with a cost
+on turning, so a frame that shows little of the part follows its neighbours.
 """
 
 from __future__ import annotations
