@@ -19,6 +19,7 @@ from app.artifacts import load_track
 from app.jobs import JobStatus
 from app.server import App, is_loopback
 from pipeline.task import Workspace
+from pipeline.task.sections import Placement
 
 
 def _task_json(app: App) -> dict[str, Any]:
@@ -247,7 +248,7 @@ def test_cameras_are_edited_in_task_json(running_app: App) -> None:
 
 
 def test_sampled_placements_are_the_planners(running_app: App) -> None:
-    from app._plan import sample_placements
+    from app._plan import plan_problem, sample_placements
 
     panel: Any = running_app.panels["placement"]
     assert running_app.state is not None
@@ -260,9 +261,10 @@ def test_sampled_placements_are_the_planners(running_app: App) -> None:
     ghosts = running_app.server.scene.get_handle_by_name("/placement/ghosts/box0")
     assert ghosts is not None
     np.testing.assert_allclose(ghosts.batched_positions, expected["box0"][:, 4:], atol=1e-5)  # type: ignore[attr-defined]
-    # Within the saved x range (offsets from the first demo frame, plus the object's extent of yaw).
-    start = load_track(running_app.state.ws).T_world_part[0, 0, 4:]  # type: ignore[union-attr]
-    rng = running_app.state.task.plan.placements["box0"]
+    # Within the x range (the one saved, else the planner's default) of the planner's start.
+    problem = plan_problem(running_app.state.ws, running_app.state.task)
+    start = next(o for o in problem.objects if o.name == "box0").T_world_start[4:]
+    rng = running_app.state.task.plan.placements.get("box0") or Placement()
     dx = expected["box0"][:, 4] - start[0]
     assert np.all((dx >= rng.x.min - 1e-9) & (dx <= rng.x.max + 1e-9))
 
