@@ -15,7 +15,10 @@ tens of degrees towards the camera (a drawer that seems to rise as it opens).
 Drawers, doors and handles move along or about their parent's edges, so the fit
 takes ``axis_hints`` (from :func:`box_axes`: the table normal and the parent's
 footprint edges) and uses the nearest hint instead when it lies within
-``SNAP_DEG`` of the fitted axis and explains the motion about as well.
+``SNAP_DEG`` of the fitted axis and explains the motion about as well. A child
+that turns also gets turns about every hint among the candidates the type is
+chosen from: rotations measured under the hand can tilt the fitted axis
+further than the snap reaches.
 """
 
 from __future__ import annotations
@@ -130,6 +133,13 @@ def fit_joint(
     moving = good & ((disp > 0.2 * disp[good].max()) | (angles > 0.2 * angles[good].max()))
     turns = float(np.degrees(np.median(angles[moving]))) >= MIN_REVOLUTE_DEG
     candidates = ([_revolute(M, rv, c, w)] if turns else []) + [_prismatic(M, c, w)]
+    if turns and axis_hints is not None:
+        # Rotations measured under the hand can tilt the fitted axis far from the true one,
+        # and a slide then fits better than it: turns about the hints compete too (a faucet
+        # handle typed prismatic at 0.087 m misfit turned about the table normal at 0.073).
+        unit = np.asarray(axis_hints, np.float64)
+        unit = unit / np.linalg.norm(unit, axis=1, keepdims=True)
+        candidates += [replace(_revolute(M, rv, c, w, h), axis_source="hint") for h in unit]
     # Model choice on the typical moving frame (so a few bad frames cannot flip the type; the
     # frames before and after the motion fit any joint), across the camera's rays (along them
     # a track under the hand runs off).

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -158,3 +160,24 @@ def test_a_turn_whose_track_runs_off_in_depth_is_still_revolute() -> None:
     assert joint.type == "revolute"
     assert np.degrees(np.arccos(min(1.0, abs(joint.axis @ a)))) < 2.0
     assert abs(joint.range[1] - 1.05) < 0.05
+
+
+def test_a_turn_measured_about_a_tilted_axis_competes_on_the_hints() -> None:
+    """The faucet handle of one real reconstruction of the example (its smoothed tracks as the
+    stage fits them, ``data/faucet_handle_tracks.npz``): under the hand its rotations came out
+    about an axis 40 deg off the table normal, too far to snap, and a slide fitted them better
+    than that turn (0.087 against 0.096 m of median misfit). Turned about the table normal, a
+    hint, they fit best (0.073): the handle is revolute about it, 44 deg of its 57 deg turn."""
+    d = np.load(Path(__file__).parent / "data" / "faucet_handle_tracks.npz")
+    args = (
+        d["T_cam_parent"].astype(np.float64),
+        d["T_cam_child"].astype(np.float64),
+        d["T_parent_child_scan"],
+        d["weight"].astype(np.float64),
+    )
+    assert fit_joint(*args).type == "prismatic"  # without the hints
+    joint = fit_joint(*args, d["axis_hints"])
+    assert joint.type == "revolute" and joint.axis_source == "hint"
+    normal = d["axis_hints"][2]  # the table normal, in the parent frame
+    assert np.degrees(np.arccos(min(1.0, abs(float(joint.axis @ normal))))) < 1e-6
+    assert 0.6 < joint.range[1] < 1.1
