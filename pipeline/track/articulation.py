@@ -19,6 +19,13 @@ footprint edges) and uses the nearest hint instead when it lies within
 that turns also gets turns about every hint among the candidates the type is
 chosen from: rotations measured under the hand can tilt the fitted axis
 further than the snap reaches.
+
+A parent the demo carries moves its children with it, and a child's own track
+in the carrying hand drifts from its parent's: the toy's head, cut from its body
+by colour, turned 66 deg on it over the carry. So when the parent moves, the
+child's motion on it counts only where the parent is at rest, away from the
+hand's arrival and departure (:data:`CARRY_MARGIN` frames either side of the
+parent's motion); a child that moves only while its parent does is fixed to it.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
+from .hands import onset_and_stop
+
 F64 = npt.NDArray[np.float64]
 JointType = Literal["revolute", "prismatic", "fixed"]
 
@@ -39,6 +48,9 @@ SNAP_DEG = 35.0
 """A fitted axis within this of an axis hint may be replaced by it."""
 SNAP_COST = 1.5
 """... when the hint's median misfit is at most this times the fit's (plus 2 mm)."""
+CARRY_MARGIN = 30
+"""Frames (a second at 30 fps) either side of a carried parent's motion where the hand
+that arrives or leaves may drag the child's track."""
 
 
 @dataclass(frozen=True)
@@ -116,7 +128,8 @@ def fit_joint(
     rays = np.einsum("fji,fj->fi", T_cam_parent[:, :3, :3], T_cam_child[:, :3, 3])
     rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-9)
     good = w > 0.3 * w.max()
-    if (
+    scale = max(float(np.linalg.norm(c)), 0.05)
+    if _moves_only_with_parent(T_cam_parent, M, c, good, scale) or (
         float(np.degrees(np.percentile(angles[good], 90))) < MIN_REVOLUTE_DEG
         and float(np.percentile(disp[good], 90)) < MIN_PRISMATIC_M
     ):
@@ -127,7 +140,6 @@ def fit_joint(
             np.zeros(F),
             float(np.sqrt(np.mean(disp**2))),
         )
-    scale = max(float(np.linalg.norm(c)), 0.05)
     # A revolute joint must rotate the child on the frames where it has moved; a far-away
     # hinge would otherwise mimic a slide.
     moving = good & ((disp > 0.2 * disp[good].max()) | (angles > 0.2 * angles[good].max()))
@@ -157,6 +169,44 @@ def fit_joint(
     gap -= np.sum(gap * rays, axis=1, keepdims=True) * rays
     residual = float(np.sqrt(np.average(np.sum(gap**2, axis=1), weights=w)))
     return replace(joint, residual=residual)
+
+
+def _moves_only_with_parent(
+    T_cam_parent: F64, M: F64, c: F64, good: npt.NDArray[np.bool_], scale: float
+) -> bool:
+    """Whether a carried parent's child moves on it only while the parent itself moves.
+
+    Args:
+        T_cam_parent: ``(F, 4, 4)`` parent poses (a static camera's frame).
+        M: ``(F, 4, 4)`` the child's motions in the parent frame (see the module).
+        c: ``(3,)`` the child's scan centroid, parent frame.
+        good: ``(F,)`` frames whose measurements count.
+        scale: Metres a radian of the child's turn weighs (its distance from the parent's origin).
+    """
+    span = onset_and_stop(T_cam_parent, 2 * scale)
+    if span is None:
+        return False  # the parent stays put: all of the child's motion is its own
+    onset, stop = span
+    F = len(M)
+    for frames, ref in (
+        (np.arange(0, max(0, onset - CARRY_MARGIN)), 0),
+        (np.arange(min(F, stop + CARRY_MARGIN + 1), F), -1),
+    ):
+        frames = frames[good[frames]]
+        if len(frames) < 2:
+            continue
+        M0 = M[frames[ref]]
+        rel = np.linalg.inv(M0)[None] @ M[frames]
+        turn = np.degrees(np.linalg.norm(Rotation.from_matrix(rel[:, :3, :3]).as_rotvec(), axis=1))
+        shift = np.linalg.norm(
+            (M[frames, :3, :3] - M0[:3, :3]) @ c + M[frames, :3, 3] - M0[:3, 3], axis=1
+        )
+        if (
+            float(np.percentile(turn, 90)) >= MIN_REVOLUTE_DEG
+            or float(np.percentile(shift, 90)) >= MIN_PRISMATIC_M
+        ):
+            return False
+    return True
 
 
 def box_axes(vertices: npt.ArrayLike, R_world_part: npt.ArrayLike) -> F64:

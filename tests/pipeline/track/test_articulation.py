@@ -181,3 +181,54 @@ def test_a_turn_measured_about_a_tilted_axis_competes_on_the_hints() -> None:
     normal = d["axis_hints"][2]  # the table normal, in the parent frame
     assert np.degrees(np.arccos(min(1.0, abs(float(joint.axis @ normal))))) < 1e-6
     assert 0.6 < joint.range[1] < 1.1
+
+
+def test_a_piece_of_a_carried_toy_is_fixed_to_it() -> None:
+    """The head of one real reconstruction of the toy example, which the part cut split from
+    its body by colour (``data/toy_head_tracks.npz``, the smoothed tracks as the stage fits
+    them). Carried in the hand that holds it, the head's track turned 27 deg where the body
+    turned 60: 46 deg on its parent at the end, and it had drifted 11 deg as the hand
+    arrived. At rest away from the hand it never moved on the body: it is fixed to it."""
+    d = np.load(Path(__file__).parent / "data" / "toy_head_tracks.npz")
+    T_cp, T_cc = d["T_cam_parent"].astype(np.float64), d["T_cam_child"].astype(np.float64)
+    S = d["T_parent_child_scan"]
+    M = np.linalg.inv(T_cp) @ T_cc @ np.linalg.inv(S)
+    assert np.degrees(np.linalg.norm(Rotation.from_matrix(M[-1, :3, :3]).as_rotvec())) > 40
+    joint = fit_joint(T_cp, T_cc, S, d["weight"].astype(np.float64), d["axis_hints"])
+    assert joint.type == "fixed"
+    assert joint.range == (0.0, 0.0)
+
+
+def _carried_lid(opens: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A box carried over frames 60-120 (20 cm, 50 deg), its lid's track drifting 15 deg on it
+    over the carry and staying so; with ``opens``, the lid then turns 40 deg about its hinge
+    over frames 170-200, the box at rest."""
+    rng = np.random.default_rng(3)
+    T_cp0, T_pc_scan = _setup(rng)
+    F = 240
+    f = np.arange(F)
+    carry = np.clip((f - 60) / 60, 0, 1)
+    lid = np.clip((f - 170) / 30, 0, 1) if opens else np.zeros(F)
+    hinge = np.array([0.1, -0.05, 0.2])
+    parents, children = np.empty((F, 4, 4)), np.empty((F, 4, 4))
+    for k in range(F):
+        moved = _T(
+            Rotation.from_euler("z", 50 * carry[k], degrees=True).as_matrix(),
+            np.array([0.2 * carry[k], 0.0, 0.0]),
+        )
+        R = Rotation.from_euler("y", 40 * lid[k], degrees=True).as_matrix()
+        turn = _T(R, hinge - R @ hinge)
+        drift = _T(Rotation.from_euler("x", 15 * carry[k], degrees=True).as_matrix(), np.zeros(3))
+        noise = _T(
+            Rotation.from_rotvec(rng.normal(0, 0.003, 3)).as_matrix(), rng.normal(0, 5e-4, 3)
+        )
+        parents[k] = T_cp0 @ moved
+        children[k] = parents[k] @ turn @ drift @ noise @ T_pc_scan
+    return parents, children, T_pc_scan
+
+
+def test_a_lid_opened_on_a_box_put_down_is_revolute_and_its_carry_drift_is_not() -> None:
+    joint = fit_joint(*_carried_lid(opens=True))
+    assert joint.type == "revolute"
+    assert joint.range[1] > np.radians(30)
+    assert fit_joint(*_carried_lid(opens=False)).type == "fixed"
