@@ -587,6 +587,7 @@ def run_track(
     # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
     joints: list[tuple[PartModel, PartModel, Joint]] = []
     on_joint: dict[int, JointTrack] = {}  # children tracked along their joint by texture
+    rides: dict[int, int] = {}  # children fixed to their parent -> the parent
     for child in scene.parts:
         if child.parent is None:
             continue
@@ -604,11 +605,15 @@ def run_track(
             joint = along.joint
             on_joint[child.index] = along
         joints.append((parent, child, joint))
-        if (
-            joint.type != "fixed"
-            and (along is not None or joint.residual < JOINT_FIT_FRAC * child.size)
-            and child.index not in pins
-        ):
+        if child.index in pins:
+            continue
+        if joint.type == "fixed":
+            # A piece of its parent (the cut split it off by colour): the parent's track,
+            # measured on more of the object, is the better one for both.
+            if child.index not in unfound and parent.index not in unfound:
+                T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
+                rides[child.index] = parent.index
+        elif along is not None or joint.residual < JOINT_FIT_FRAC * child.size:
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
 
     # 4. Confidence against the final track, and the low-confidence segments.
@@ -645,6 +650,11 @@ def run_track(
             conf[:, p.index], valid[:, p.index] = _joint_confidence(on_joint[p.index])
             if bad.get(p.index) is not None:
                 valid[:, p.index] &= ~bad[p.index]
+    for c, par in rides.items():  # posed wherever, and as surely as, the parent is
+        conf[:, c], valid[:, c], carried[:, c] = conf[:, par], valid[:, par], carried[:, par]
+        if bad.get(c) is not None:
+            valid[:, c] &= ~bad[c]
+    for p in scene.parts:
         for a, b in low_confidence_segments(conf[:, p.index], task.track.min_confidence):
             low.append({"part": p.name, "start": a, "stop": b})
         doubtful = float(np.mean(conf[:, p.index] < task.track.min_confidence))

@@ -366,3 +366,71 @@ def test_a_skin_coloured_part_keeps_its_corners(toy: Workspace) -> None:
         assert tracker.tracks[part].skin_like is (judged is None)
     # Both anchor the scan's matched features; only the first adds its outline's corners.
     assert counts[None] >= counts[False] + 30
+
+
+def _cut_off_the_head(ws: Workspace, z_cut: float = 0.085) -> None:
+    """Split the fixture's toy into its body and, above ``z_cut`` (world, m), its head: a
+    child part, as a colour cut of a real scan gives it."""
+    import trimesh
+
+    assets = ws.assets_dir
+    doc = json.loads((assets / "parts.json").read_text())
+    body = doc["parts"][0]
+    T_wb = as_matrix(np.asarray(body["T_world_part"]))
+    mesh = trimesh.load(assets / body["render_mesh"], force="mesh", process=False)
+    assert isinstance(mesh, trimesh.Trimesh)
+    mesh.apply_transform(T_wb)
+    up = mesh.triangles_center[:, 2] > z_cut
+    pieces = []
+    for keep in (~up, up):
+        piece = mesh.submesh([np.flatnonzero(keep)], append=True)
+        assert isinstance(piece, trimesh.Trimesh)
+        lo, hi = piece.bounds
+        piece.apply_translation(-(lo + hi) / 2)
+        pieces.append((piece, (lo + hi) / 2, hi - lo))
+    for i, (piece, centre, extent) in enumerate(pieces):
+        folder = assets / "parts" / str(i)
+        folder.mkdir(parents=True, exist_ok=True)
+        for name in ("render.obj", "grasp.obj"):
+            piece.export(folder / name)
+        T = np.eye(4)
+        T[:3, 3] = centre
+        entry = dict(body, id=i, name=("body", "head")[i], parent=(None, 0)[i], groups=[i])
+        entry.update(
+            T_world_part=from_matrix(T).tolist(),
+            extent=extent.tolist(),
+            render_mesh=f"parts/{i}/render.obj",
+            grasp_mesh=f"parts/{i}/grasp.obj",
+        )
+        doc["parts"][i : i + 1] = [entry]
+    (assets / "parts.json").write_text(json.dumps(doc, indent=2))
+    for name, key in (("features.npz", "part"), ("points.npz", "group")):
+        with np.load(assets / name) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays[key] = np.where((arrays[key] == 0) & (arrays["xyz"][:, 2] > z_cut), 1, arrays[key])
+        np.savez(assets / name, **arrays)
+
+
+def test_a_piece_cut_from_a_carried_part_rides_on_it(toy: Workspace, tmp_path: Path) -> None:
+    """The toy's head, cut off its body as a child part, moves only with the body: its joint
+    is fixed and it follows the body's track, posed where and as surely as the body is."""
+    ws = _copy(toy, tmp_path)
+    _cut_off_the_head(ws)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrackWarning)
+        result = run_track(ws, use_cache=False)
+    assert result.parts == ("body", "head")
+    events = json.loads((ws.track_dir / "events.json").read_text())
+    (joint,) = events["joints"]
+    assert (joint["parent"], joint["child"], joint["type"]) == ("body", "head", "fixed")
+    tr = np.load(ws.track_dir / "track.npz")
+    parts = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
+    T_body, T_head = (as_matrix(np.asarray(p["T_world_part"])) for p in parts)
+    T = as_matrix(tr["T_world_part"])
+    assert np.allclose(T[:, 1], T[:, 0] @ np.linalg.inv(T_body) @ T_head, atol=1e-6)
+    assert (tr["valid"][:, 1] == tr["valid"][:, 0]).all()
+    assert np.allclose(tr["confidence"][:, 1], tr["confidence"][:, 0])
+    # Either part may be the one the hand is nearest; the toy's motion gives the grasp.
+    scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
+    (hand,) = events["hands"]
+    assert abs(hand["grasp_frame"] - scene["grasp_frame"]["right"]) <= 6
