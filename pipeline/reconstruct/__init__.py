@@ -12,6 +12,7 @@ from .groups import (
     load_hierarchy,
     part_labels,
     parts_at,
+    place_points,
 )
 from .stage import ReconstructResult, run_reconstruct
 
@@ -28,5 +29,6 @@ __all__ = [
     "load_hierarchy",
     "part_labels",
     "parts_at",
+    "place_points",
     "run_reconstruct",
 ]

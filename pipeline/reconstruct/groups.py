@@ -325,7 +325,8 @@ def apply_edits(
 ) -> list[PartDraft]:
     """Re-apply the user's edits, in order, to the parts of a cut.
 
-    ``merge``: the parts holding the named groups become one. ``split``: the
+    ``merge``: the parts holding the named groups (or the surface at its points, within
+    a supervoxel of them) become one. ``split``: the
     part holding the group is split at that group (a part's own root group
     splits into its two children). ``rename``: sets the name. ``assign``:
     sets the role (``table``/``background`` parts get no meshes). ``carve``:
@@ -363,6 +364,12 @@ def apply_edits(
                 p = holder(k)
                 if p not in targets:
                     targets.append(p)
+            for leaf in _leaves_at(h, np.asarray(e.points, np.float64)):
+                p = next((q for q in parts if leaf in q.leaves), None)
+                if p is not None and p not in targets:
+                    targets.append(p)
+            if not targets:
+                continue
             first = targets[0]
             for p in targets[1:]:
                 first.leaves |= p.leaves
@@ -397,6 +404,27 @@ def apply_edits(
             for k in nodes:
                 holder(k).role = e.role
     return parts
+
+
+def _leaves_at(h: Hierarchy, points: F64) -> list[int]:
+    """The leaf of the surface point nearest each of ``(K, 3)`` points, where within a supervoxel."""
+    if len(points) == 0 or h.leaves == 0:
+        return []
+    d, i = cKDTree(h.xyz).query(points.reshape(-1, 3))
+    return [int(h.point_leaf[k]) for k, dk in zip(i, d, strict=True) if dk <= leaf_spacing(h)]
+
+
+def place_points(h: Hierarchy, leaves: Collection[int], count: int = 3) -> F64:
+    """``(<=count, 3)`` surface points, world, metres, that name a part by places: the point
+    nearest the centre of each of its ``count`` largest leaves (inside it, away from its edges)."""
+    chosen = sorted(leaves, key=lambda k: -int(h.size[k]))[:count]
+    centre = h.centre
+    out = []
+    for k in chosen:
+        pts = h.xyz[h.point_leaf == k]
+        if len(pts):
+            out.append(pts[np.argmin(np.linalg.norm(pts - centre[k], axis=1))])
+    return np.asarray(out, np.float64).reshape(-1, 3)
 
 
 def _cover(h: Hierarchy, leaves: set[int]) -> list[int]:

@@ -29,8 +29,10 @@ class PartEdit(StrictModel):
     ``rename``/``merge``/``split``/``assign`` name hierarchy groups (``g<k>`` ids).
     ``carve`` names places instead: the object surface at ``points`` (world
     frame at scan time, metres) becomes a part of its own, taken out of whatever
-    parts held it. Group ids change when the scan is reconstructed again; places
-    do not, so the split that ``r2r2r track --split-by-motion`` finds survives re-runs.
+    parts held it. ``merge`` may name places too: the parts holding the surface
+    at ``points``. Group ids change when the scan is reconstructed again; places
+    do not, so the split and the merges that ``r2r2r track --split-by-motion``
+    finds survive re-runs.
     """
 
     op: Literal["rename", "merge", "split", "assign", "carve"]
@@ -43,7 +45,9 @@ class PartEdit(StrictModel):
     def _names_what_it_edits(self) -> PartEdit:
         if self.op == "carve" and not self.points:
             raise ValueError("a 'carve' part edit needs points")
-        if self.op != "carve" and not self.groups:
+        if self.op == "merge" and not (self.groups or self.points):
+            raise ValueError("a 'merge' part edit needs groups or points")
+        if self.op not in ("carve", "merge") and not self.groups:
             raise ValueError(f"a '{self.op}' part edit needs at least one group")
         return self
 

@@ -18,6 +18,7 @@ from pipeline.reconstruct.groups import (
     group_id,
     part_labels,
     parts_at,
+    place_points,
 )
 from pipeline.task.sections.reconstruct import PartEdit
 
@@ -146,5 +147,32 @@ def test_carve_takes_a_place_out_of_its_part_and_survives_a_new_hierarchy():
 def test_an_edit_without_what_it_edits_is_refused():
     with pytest.raises(ValueError, match="needs points"):
         PartEdit(op="carve")
-    with pytest.raises(ValueError, match="at least one group"):
+    with pytest.raises(ValueError, match="needs groups or points"):
         PartEdit(op="merge", name="x")
+    with pytest.raises(ValueError, match="at least one group"):
+        PartEdit(op="rename", name="x")
+
+
+def _two_tone_box(n: int, seed: int, shift: float = 0.0):
+    xyz, rgb, normal = _box([shift, -shift, 0.05], 0.1, n, [200, 200, 200], seed=seed)
+    rgb[xyz[:, 2] > 0.07] = [30, 90, 30]
+    return build_hierarchy(xyz, rgb, normal)
+
+
+def test_a_merge_by_places_joins_the_parts_there_and_survives_a_new_hierarchy():
+    """The merge ``split_by_motion`` writes names places: the parts holding them become one,
+    in this scan and in another one of the same object (other points, other ids)."""
+    h = _two_tone_box(8000, 0)
+    parts = parts_at(h, 0.5)
+    assert len(parts) == 2
+    points = np.concatenate([place_points(h, p.leaves) for p in parts])
+    assert len(points) == 6
+    edit = PartEdit(op="merge", points=[tuple(map(float, q)) for q in points])
+    (merged,) = apply_edits(h, parts, [edit])
+    assert merged.leaves == parts[0].leaves | parts[1].leaves
+    h2 = _two_tone_box(7000, 4, shift=0.0006)
+    assert len(parts_at(h2, 0.5)) == 2
+    assert len(apply_edits(h2, parts_at(h2, 0.5), [edit])) == 1
+    # Places off every surface name nothing, and the parts stay as they were.
+    far = PartEdit(op="merge", points=[(1.0, 1.0, 1.0)])
+    assert len(apply_edits(h, parts, [far])) == 2
