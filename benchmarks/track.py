@@ -260,9 +260,11 @@ def main() -> int:
             warnings.simplefilter("ignore")
             try:
                 if args.parts == "motion" and source == "pipeline.reconstruct":
-                    _, added = split_by_motion(ws, use_cache=False)
+                    _, added, merged = split_by_motion(ws, use_cache=False)
                     if added:
                         print(f"{name:18s} split by motion: new part(s) {', '.join(added)}")
+                    if merged:
+                        print(f"{name:18s} merged by motion: {', '.join(merged)} into its parent")
                 else:
                     run_track(ws, use_cache=False)
             except R2R2RError as exc:

@@ -4,8 +4,8 @@ Edits land in ``task.track``: ``fixes`` (a pose set by dragging a part with the
 gizmo at one frame) and ``bad`` (frame ranges marked wrong). Scrubbing itself
 never writes ``task.json``. "Split parts by motion" runs the stage as
 ``r2r2r track --split-by-motion`` does: a piece the demo moves on its own (a
-drawer, a handle) becomes a part (a ``carve`` part edit), reconstruct runs again,
-then track.
+drawer, a handle) becomes a part (a ``carve`` part edit), a part it moves only with
+its parent is merged into it (a ``merge`` edit), reconstruct runs again, then track.
 """
 
 from __future__ import annotations
@@ -54,7 +54,8 @@ class TrackPanel(Panel):
         self.split = gui.add_checkbox(
             "Split parts by motion",
             False,
-            hint="make each piece the demo moves on its own a part, re-run reconstruct, track again",
+            hint="make each piece the demo moves on its own a part, merge each part it moves "
+            "only with its parent into it, re-run reconstruct, track again",
         )
         self.controls = StageControls(self, "track", stage_runner(self, "track", self._function))
         self.data: Track | None = None

@@ -19,8 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--split-by-motion",
         action="store_true",
-        help="make each piece the demo moves on its own (a drawer, a handle) a part: adds "
-        "'carve' part edits to task.json, re-runs reconstruct, then tracks again",
+        help="make each piece the demo moves on its own (a drawer, a handle) a part, and merge "
+        "each part it moves only with its parent into it: adds 'carve' and 'merge' part edits "
+        "to task.json, re-runs reconstruct, then tracks again",
     )
 
 
@@ -30,18 +31,28 @@ def run(args: argparse.Namespace) -> int:
 
     ws = Workspace.open(args.task)
     added: list[str] = []
+    merged: list[str] = []
     with warnings.catch_warnings(record=True) as caught, tqdm_progress("track") as progress:
         warnings.simplefilter("always", TrackWarning)
         if args.split_by_motion:
-            result, added = split_by_motion(ws, progress=progress, use_cache=not args.no_cache)
+            result, added, merged = split_by_motion(
+                ws, progress=progress, use_cache=not args.no_cache
+            )
         else:
             result = run_track(ws, progress=progress, use_cache=not args.no_cache)
     if args.split_by_motion:
-        print(
-            f"split by motion: new part(s) {', '.join(added)} (carve edits in task.json)"
-            if added
-            else "split by motion: the demo moves no piece of a part on its own; nothing changed"
-        )
+        if added:
+            print(f"split by motion: new part(s) {', '.join(added)} (carve edits in task.json)")
+        if merged:
+            print(
+                f"merged by motion: part(s) {', '.join(merged)} move only with their parent, now "
+                "one part with it (merge edits in task.json)"
+            )
+        if not added and not merged:
+            print(
+                "split by motion: the demo moves no piece of a part on its own, nor a part only "
+                "with its parent; nothing changed"
+            )
     for w in caught:
         if issubclass(w.category, TrackWarning):
             print(f"warning: {w.message}")

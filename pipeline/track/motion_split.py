@@ -14,6 +14,12 @@ A piece becomes a part by a ``carve`` edit (``task.reconstruct.part_edits``),
 which names places rather than group ids. :func:`split_by_motion` is the whole
 loop: track, carve, reconstruct (which reuses the scan's geometry, so the world
 frame the places are in stays), track again.
+
+The demo also shows the opposite: a child part that moves only with its parent
+(its joint came out ``fixed``: a toy's head the cut split from its body by
+colour) is one rigid thing with it, tracked better as one part, on all of its
+features, than as two. :func:`split_by_motion` merges it into its parent by a
+``merge`` edit that names both by places, as a carve does.
 """
 
 # cv2 stubs reject valid numpy arguments.
@@ -346,22 +352,58 @@ def find_moving_pieces(
     return [p for _, p in sorted(pieces, key=lambda t: -t[0])]
 
 
+def fixed_children(ws: Workspace) -> list[tuple[str, str]]:
+    """``(parent, child)`` part names of the last track's ``fixed`` joints (see the module)."""
+    import json
+
+    try:
+        events = json.loads((ws.track_dir / "events.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    return [
+        (str(j["parent"]), str(j["child"]))
+        for j in events.get("joints", [])
+        if j.get("type") == "fixed"
+    ]
+
+
+def _merge_edits(ws: Workspace, pairs: Sequence[tuple[str, str]]) -> dict[str, PartEdit]:
+    """Per child, the edit that merges it into its parent, naming both by places."""
+    from ..reconstruct.groups import apply_edits, load_hierarchy, parts_at, place_points
+
+    if not pairs or not (ws.assets_dir / "hierarchy.json").is_file():
+        return {}
+    task = ws.load()
+    h = load_hierarchy(ws.assets_dir)
+    drafts = apply_edits(h, parts_at(h, task.reconstruct.cut_scale), task.reconstruct.part_edits)
+    leaves = {d.name: d.leaves for d in drafts if d.role == "part"}
+    out: dict[str, PartEdit] = {}
+    for parent, child in pairs:
+        if leaves.get(parent) and leaves.get(child):
+            points = np.concatenate(
+                [place_points(h, leaves[parent]), place_points(h, leaves[child])]
+            )
+            out[child] = PartEdit(op="merge", points=[tuple(map(float, q)) for q in points])
+    return out
+
+
 def split_by_motion(
     ws: Workspace,
     *,
     progress: ProgressFn | None = None,
     cancel: threading.Event | None = None,
     use_cache: bool = True,
-) -> tuple[TrackResult, list[str]]:
-    """Track; carve every piece the demo moves on its own into a part; reconstruct; track again.
+) -> tuple[TrackResult, list[str], list[str]]:
+    """Track; carve every piece the demo moves on its own into a part, merge every child
+    that moves only with its parent into it; reconstruct; track again.
 
-    What a user does by hand in the parts panel, in one call: the carve edits are
-    appended to ``task.reconstruct.part_edits`` (so they are kept and re-applied),
+    What a user does by hand in the parts panel, in one call: the carve and merge edits
+    are appended to ``task.reconstruct.part_edits`` (so they are kept and re-applied),
     ``reconstruct`` runs again, then ``track``.
 
     Returns:
-        The last track's result and the names of the new parts (empty when the demo
-        moved no piece on its own and nothing was changed).
+        The last track's result, the names of the new parts and those of the parts merged
+        into their parents (both empty when nothing was changed).
 
     Raises:
         R2R2RError: as ``run_reconstruct`` and ``run_track`` do.
@@ -372,25 +414,28 @@ def split_by_motion(
 
     # The first pass's warnings speak of parts that the split replaces: kept back, and
     # given out only when nothing is split.
+    merges: dict[str, PartEdit] = {}
     with warnings.catch_warnings(record=True) as first:
         warnings.simplefilter("always")
         try:
             result = run_track(ws, progress=progress, cancel=cancel, use_cache=use_cache)
             pieces = result.moving_pieces
+            merges = _merge_edits(ws, fixed_children(ws))
         except NothingMovesError as exc:
             if not exc.pieces:
                 raise
             pieces = exc.pieces
-    if not pieces:
+    if not pieces and not merges:
         for w in first:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        return result, []
+        return result, [], []
     task = ws.load()
     taken = {p.name for p in load_scene(ws.assets_dir).parts}
     taken |= {e.name for e in task.reconstruct.part_edits if e.name}
     names = (f"moving_{k}" if k else "moving" for k in range(len(taken) + len(pieces) + 1))
     added = [n for n in names if n not in taken][: len(pieces)]
     task.reconstruct.part_edits += [p.edit(n) for p, n in zip(pieces, added, strict=True)]
+    task.reconstruct.part_edits += list(merges.values())
     ws.save(task)
     run_reconstruct(ws, progress=progress, cancel=cancel)
-    return run_track(ws, progress=progress, cancel=cancel), added
+    return run_track(ws, progress=progress, cancel=cancel), added, list(merges)

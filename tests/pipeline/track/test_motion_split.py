@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -43,9 +44,9 @@ def test_the_drawer_is_carved_off_its_cabinet_by_the_demo_motion_and_tracked(
     before = json.loads((drawer.assets_dir / "parts.json").read_text())["parts"]
     assert [p["name"] for p in before if p["role"] == "part"] == ["part_0"]
 
-    _, added = split_by_motion(drawer, use_cache=False)
+    _, added, merged = split_by_motion(drawer, use_cache=False)
 
-    assert added == ["moving"]
+    assert added == ["moving"] and merged == []
     (edit,) = drawer.load().reconstruct.part_edits
     assert edit.op == "carve" and edit.name == "moving" and len(edit.points) > 100
     parts = {
@@ -99,3 +100,54 @@ def test_a_hand_seen_in_several_nearby_frames_is_masked_as_once() -> None:
     # Grown by a third of the keypoints' box diagonal (half on each side): one growth only.
     assert once[100, 100] == 255 and xs.max() - xs.min() <= 60 + 60 * np.sqrt(2) / 3 + 2
     assert not hand_masks([(20, xy)], [10], (240, 320), reach=2)[10].any()
+
+
+@pytest.fixture(scope="module")
+def finely_cut_toy(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
+    """The toy cut at part scale 0.3: its body and pieces of it, cut apart by colour."""
+    src = build_example("pick_toy", size="small")
+    root = tmp_path_factory.mktemp("motion") / "pick_toy"
+    shutil.copytree(src.root, root)
+    ws = Workspace.open(root)
+    task = ws.load()
+    task.reconstruct.cut_scale = 0.3
+    ws.save(task)
+    run_reconstruct(ws)
+    return ws
+
+
+def test_pieces_the_demo_moves_only_with_their_parent_are_merged_into_it(
+    finely_cut_toy: Workspace,
+) -> None:
+    ws = finely_cut_toy
+    before = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
+    children = [p["name"] for p in before if p["parent"] is not None]
+    assert len(before) >= 2 and children
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, added, merged = split_by_motion(ws, use_cache=False)
+
+    assert added == [] and sorted(merged) == sorted(children)
+    edits = ws.load().reconstruct.part_edits
+    assert [e.op for e in edits] == ["merge"] * len(children)
+    assert all(e.points and not e.groups for e in edits)  # places, which re-runs keep
+    (part,) = json.loads((ws.assets_dir / "parts.json").read_text())["parts"]
+    assert part["parent"] is None
+    # One part, tracked on all of the toy's features.
+    tr = np.load(ws.track_dir / "track.npz")
+    gt = np.load(ws.ground_truth_dir / "demo.npz")
+    T, T_gt = as_matrix(tr["T_cam_part"][:, 0]), as_matrix(gt["T_cam_part"][:, 0])
+    # The part frame differs from the truth's by a fixed offset: compare the motions from
+    # frame 0 in the camera frame (the same camera in both), which do not see it.
+    rel = T @ np.linalg.inv(T[0])
+    rel_gt = T_gt @ np.linalg.inv(T_gt[0])
+    cos = (
+        np.trace(np.swapaxes(rel[:, :3, :3], 1, 2) @ rel_gt[:, :3, :3], axis1=1, axis2=2) - 1
+    ) / 2
+    assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 3.0
+    events = json.loads((ws.track_dir / "events.json").read_text())
+    scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
+    (hand,) = events["hands"]
+    assert hand["part"] == part["name"]
+    assert abs(hand["grasp_frame"] - scene["grasp_frame"]["right"]) <= 6
