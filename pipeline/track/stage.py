@@ -616,6 +616,15 @@ def run_track(
         elif along is not None or joint.residual < JOINT_FIT_FRAC * child.size:
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
 
+    riders = [(parent, child) for parent, child, j in joints if j.type == "fixed"]
+    if riders:
+        messages.append(
+            "the demo moves "
+            + " and ".join(f"'{c.name}' only with '{p.name}'" for p, c in riders)
+            + "; run 'r2r2r track --split-by-motion' to merge each into its parent (a 'merge' "
+            "part edit), or tick 'Split parts by motion' in the app's track panel"
+        )
+
     # 4. Confidence against the final track, and the low-confidence segments.
     conf = np.zeros((F, len(scene.parts)), np.float32)
     valid = np.zeros((F, len(scene.parts)), bool)

@@ -416,10 +416,11 @@ def test_a_piece_cut_from_a_carried_part_rides_on_it(toy: Workspace, tmp_path: P
     is fixed and it follows the body's track, posed where and as surely as the body is."""
     ws = _copy(toy, tmp_path)
     _cut_off_the_head(ws)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TrackWarning)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", TrackWarning)
         result = run_track(ws, use_cache=False)
     assert result.parts == ("body", "head")
+    assert any("'head' only with 'body'" in str(w.message) for w in caught)
     events = json.loads((ws.track_dir / "events.json").read_text())
     (joint,) = events["joints"]
     assert (joint["parent"], joint["child"], joint["type"]) == ("body", "head", "fixed")
