@@ -28,12 +28,16 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(min(cos, 1.0))))
 
 
+def _example(name: str, tmp_path_factory: pytest.TempPathFactory) -> Workspace:
+    """A fresh copy of the small example ``name``, for a test module to change."""
+    root = tmp_path_factory.mktemp("motion") / name
+    shutil.copytree(build_example(name, size="small").root, root)
+    return Workspace.open(root)
+
+
 @pytest.fixture(scope="module")
 def drawer(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
-    src = build_example("open_drawer", size="small")
-    root = tmp_path_factory.mktemp("motion") / "open_drawer"
-    shutil.copytree(src.root, root)
-    ws = Workspace.open(root)
+    ws = _example("open_drawer", tmp_path_factory)
     run_reconstruct(ws)
     return ws
 
@@ -105,10 +109,7 @@ def test_a_hand_seen_in_several_nearby_frames_is_masked_as_once() -> None:
 @pytest.fixture(scope="module")
 def finely_cut_toy(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
     """The toy cut at part scale 0.3: its body and pieces of it, cut apart by colour."""
-    src = build_example("pick_toy", size="small")
-    root = tmp_path_factory.mktemp("motion") / "pick_toy"
-    shutil.copytree(src.root, root)
-    ws = Workspace.open(root)
+    ws = _example("pick_toy", tmp_path_factory)
     task = ws.load()
     task.reconstruct.cut_scale = 0.3
     ws.save(task)
