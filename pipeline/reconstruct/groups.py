@@ -411,7 +411,8 @@ def _leaves_at(h: Hierarchy, points: F64) -> list[int]:
     if len(points) == 0 or h.leaves == 0:
         return []
     d, i = cKDTree(h.xyz).query(points.reshape(-1, 3))
-    return [int(h.point_leaf[k]) for k, dk in zip(i, d, strict=True) if dk <= leaf_spacing(h)]
+    reach = leaf_spacing(h)
+    return [int(h.point_leaf[k]) for k, dk in zip(i, d, strict=True) if dk <= reach]
 
 
 def place_points(h: Hierarchy, leaves: Collection[int], count: int = 3) -> F64:
