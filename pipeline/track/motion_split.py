@@ -383,7 +383,13 @@ def _merge_edits(ws: Workspace, pairs: Sequence[tuple[str, str]]) -> dict[str, P
             points = np.concatenate(
                 [place_points(h, leaves[parent]), place_points(h, leaves[child])]
             )
-            out[child] = PartEdit(op="merge", points=[tuple(map(float, q)) for q in points])
+            out[child] = PartEdit(
+                op="merge",
+                points=[
+                    (round(float(x), 5), round(float(y), 5), round(float(z), 5))
+                    for x, y, z in points
+                ],
+            )
     return out
 
 

@@ -167,7 +167,7 @@ def test_a_merge_by_places_joins_the_parts_there_and_survives_a_new_hierarchy():
     assert len(parts) == 2
     points = np.concatenate([place_points(h, p.leaves) for p in parts])
     assert len(points) == 6
-    edit = PartEdit(op="merge", points=[tuple(map(float, q)) for q in points])
+    edit = PartEdit(op="merge", points=[(float(x), float(y), float(z)) for x, y, z in points])
     (merged,) = apply_edits(h, parts, [edit])
     assert merged.leaves == parts[0].leaves | parts[1].leaves
     h2 = _two_tone_box(7000, 4, shift=0.0006)
