@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -16,6 +16,7 @@ from pipeline.task import Workspace
 from pipeline.track._assets import load_scene
 from pipeline.track.rest import (
     LEVEL_MAX_DEG,
+    MIN_DESCENT,
     SETTLE_MAX_M,
     depth_under_table,
     hull_points,
@@ -108,6 +109,7 @@ def _yaw_deg(R: np.ndarray) -> float:
     off_deg=st.floats(0.2, 4.0),
     cam=st.tuples(st.floats(-0.6, 0.6), st.floats(-0.8, -0.3), st.floats(0.3, 0.8)),
 )
+@example(heading=0.0, off_deg=1.0, cam=(-0.59375, -0.796875, 0.30078125))  # a ray 14 deg from level
 def test_a_rest_pose_off_across_its_ray_is_levelled_with_its_true_heading(
     heading: float, off_deg: float, cam: tuple[float, float, float]
 ) -> None:
@@ -120,13 +122,16 @@ def test_a_rest_pose_off_across_its_ray_is_levelled_with_its_true_heading(
     across /= np.linalg.norm(across)
     T[0, :3, :3] = _turned(off_deg * across, true_R)  # what a monocular pose gets wrong
     out, tilt = level_at_rest(T, np.eye(3), np.ones(1, bool), centre)
+    kept, _ = level_at_rest(T, np.eye(3), np.ones(1, bool))
     assert abs(out[0, 2, 2] - 1.0) < 1e-12  # up is up again
-    # First order in the error: a small residue of its square is left.
-    assert abs(_yaw_deg(out[0, :3, :3] @ true_R.T)) < 0.02 * off_deg**2 + 1e-6
+    if -ray[2] >= MIN_DESCENT:
+        # First order in the error: a small residue of its square is left.
+        assert abs(_yaw_deg(out[0, :3, :3] @ true_R.T)) < 0.02 * off_deg**2 + 1e-6
+    else:  # a ray near level says little of the heading: it stays as tracked
+        np.testing.assert_allclose(out, kept, atol=1e-12)
     np.testing.assert_allclose(out[0, :3, 3], T[0, :3, 3])  # turned about its origin
     assert 0.0 < tilt[0] <= off_deg + 1e-9
     # Without the camera its heading is the tracked one: the swing off it is all that goes.
-    kept, _ = level_at_rest(T, np.eye(3), np.ones(1, bool))
     twist = Rotation.from_matrix(kept[0, :3, :3] @ T[0, :3, :3].T).as_rotvec()
     assert abs(twist[2]) < 1e-12
 
