@@ -352,21 +352,6 @@ def find_moving_pieces(
     return [p for _, p in sorted(pieces, key=lambda t: -t[0])]
 
 
-def fixed_children(ws: Workspace) -> list[tuple[str, str]]:
-    """``(parent, child)`` part names of the last track's ``fixed`` joints (see the module)."""
-    import json
-
-    try:
-        events = json.loads((ws.track_dir / "events.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return []
-    return [
-        (str(j["parent"]), str(j["child"]))
-        for j in events.get("joints", [])
-        if j.get("type") == "fixed"
-    ]
-
-
 def _merge_edits(ws: Workspace, pairs: Sequence[tuple[str, str]]) -> dict[str, PartEdit]:
     """Per child, the edit that merges it into its parent, naming both by places."""
     from ..reconstruct.groups import apply_edits, load_hierarchy, parts_at, place_points
@@ -426,7 +411,7 @@ def split_by_motion(
         try:
             result = run_track(ws, progress=progress, cancel=cancel, use_cache=use_cache)
             pieces = result.moving_pieces
-            merges = _merge_edits(ws, fixed_children(ws))
+            merges = _merge_edits(ws, result.riders)
         except NothingMovesError as exc:
             if not exc.pieces:
                 raise

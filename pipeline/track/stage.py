@@ -93,6 +93,8 @@ class TrackResult:
         cached: Whether the raw pass came from the cache.
         moving_pieces: Pieces of parts that the demo moves on their own (see
             :mod:`.motion_split`); empty when every part moves as one.
+        riders: ``(parent, child)`` part names of the ``fixed`` joints: children the demo
+            moves only with their parent (see :mod:`.motion_split`).
     """
 
     frames: int
@@ -108,6 +110,7 @@ class TrackResult:
     cached: bool
     moving_pieces: tuple[MovingPiece, ...] = ()
     carried: dict[str, float] = field(default_factory=dict)
+    riders: tuple[tuple[str, str], ...] = ()
 
 
 def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]:
@@ -837,6 +840,7 @@ def run_track(
         warnings=tuple(messages),
         cached=cached,
         moving_pieces=tuple(pieces),
+        riders=tuple((p.name, c.name) for p, c in riders),
     )
 
 

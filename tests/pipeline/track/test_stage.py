@@ -421,6 +421,7 @@ def test_a_piece_cut_from_a_carried_part_rides_on_it(toy: Workspace, tmp_path: P
         result = run_track(ws, use_cache=False)
     assert result.parts == ("body", "head")
     assert any("'head' only with 'body'" in str(w.message) for w in caught)
+    assert result.riders == (("body", "head"),)
     events = json.loads((ws.track_dir / "events.json").read_text())
     (joint,) = events["joints"]
     assert (joint["parent"], joint["child"], joint["type"]) == ("body", "head", "fixed")
