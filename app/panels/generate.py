@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import html
 import io
-import shutil
 import threading
 import zipfile
 from pathlib import Path
@@ -257,20 +256,15 @@ class GeneratePanel(Panel):
             raise R2R2RError("export to a folder outside the task's dataset/")
         if target.exists() and any(target.iterdir()):
             raise R2R2RError(f"{target} exists and is not empty; choose a new folder")
-        exporter = pipeline_function("export", "export_dataset")
+        exporter = pipeline_function("export", "run_export")
+        if exporter.fn is None:
+            raise R2R2RError(exporter.reason)
+        run_export = exporter.fn
+        ws = self.ctx.ws
 
         def work(progress: Any, cancel: threading.Event) -> Path:
-            del cancel
-            if exporter.fn is not None:
-                exporter.fn(self.ctx.ws, target, progress=progress)
-                return target
-            partial = target.with_name(f".{target.name}.partial")
-            shutil.rmtree(partial, ignore_errors=True)
-            shutil.copytree(source, partial, ignore=shutil.ignore_patterns("manifest.json", ".*"))
-            if target.exists():
-                target.rmdir()
-            partial.rename(target)
-            return target
+            result, _ = run_export(ws, target, progress=progress, cancel=cancel)
+            return result.out
 
         if not self._export.start(work):
             self.export_info.content = "an export is already running"

@@ -70,3 +70,20 @@ def test_missing_stage_is_not_available() -> None:
     assert "not available yet" in stage_function("nonexistent_stage").reason
     assert stage_function("track").fn is not None  # landed
     assert pipeline_function("task", "no_such_function").fn is None
+
+
+def test_every_pipeline_function_the_app_names_exists() -> None:
+    """A name the app looks up lazily and gets wrong would silently fall back or disable a button."""
+    import re
+    from pathlib import Path
+
+    source = "\n".join(
+        p.read_text() for p in Path(__file__).parents[2].joinpath("app").rglob("*.py")
+    )
+    named = set(re.findall(r'pipeline_function\("([\w.]+)", "(\w+)"\)', source))
+    stages = set(re.findall(r'stage_function\("(\w+)"\)', source))
+    assert len(named) >= 6 and stages == {"reconstruct", "track", "plan", "generate"}
+    for module, name in sorted(named):
+        assert pipeline_function(module, name).fn is not None, (module, name)
+    for stage in sorted(stages):
+        assert stage_function(stage).fn is not None, stage
