@@ -17,6 +17,7 @@ import viser
 from pipeline.errors import R2R2RError
 from pipeline.task import stage_status
 
+from ..help import add_help
 from ..jobs import Available, Job, JobStatus, Work
 from ..state import ArtifactChange, TaskChange, TaskState
 
@@ -162,6 +163,8 @@ class Panel:
         self._container: viser.GuiFolderHandle | None = None
         self._unsubscribe: list[Callable[[], None]] = []
         self.message: viser.GuiMarkdownHandle | None = None
+        with tab:
+            self.help = add_help(server.gui, self.name, self.label)
 
     @property
     def ctx(self) -> Context:

@@ -14,6 +14,7 @@ import viser
 from pipeline.errors import R2R2RError
 
 from ..catalog import RecentTasks, TaskEntry, find_examples
+from ..help import add_help
 from ..jobs import Job, JobStatus, pipeline_function
 from ..uploads import ScanUpload, UploadLimits, check_scan, check_video, create_task_from_uploads
 from ._base import guarded
@@ -51,6 +52,7 @@ class TaskPicker:
         self._lock = threading.Lock()
         self.entries: dict[str, TaskEntry] = {}
         with tab:
+            self.help = add_help(gui, "tasks", "Tasks")
             self.current = gui.add_markdown("No task open.")
             self.instruction = gui.add_text(
                 "Instruction", "", disabled=True, hint="What the robot should do"

@@ -172,8 +172,14 @@ def test_the_authoring_flow(setup: tuple[Any, Path, Path]) -> None:
             page.get_by_text(re.compile(r"selected group\(s\) g0 ")).wait_for(timeout=20_000)
             shoot(page, "parts")
 
-            # Track: scrub with the keyboard, jump to the bad segment.
+            # Track: its "How to" opens in a modal and closes; scrub, jump to the bad segment.
             page.get_by_role("tab", name="Track").click()
+            page.locator("button:visible", has_text="How to").click()
+            dialog = page.get_by_role("dialog")
+            dialog.get_by_text("How to: Track").wait_for(timeout=20_000)
+            dialog.get_by_text("Mark bad frames").wait_for()
+            dialog.get_by_role("button", name="Close", exact=True).click()
+            dialog.wait_for(state="detached", timeout=20_000)
             page.get_by_role("button", name="Show track in 3D").click()
             thumb = slider_thumb(page, "Frame")
             set_slider(page, "Frame", 5)

@@ -308,3 +308,28 @@ def test_a_custom_mjcf_is_drawn_even_before_its_arms_are_described(
     assert panel.robot_view is not None and panel.robot_joint_names == ("j1",)
     panel.robot.value = "panda"
     _wait(lambda: "panda: 1 arm(s)" in panel.robot_info.content)
+
+
+def test_every_tab_has_a_how_to_from_static_that_opens_and_closes(running_app: App) -> None:
+    from app.help import HELP_DIR, help_text
+
+    buttons = {"tasks": running_app.picker.help} | {
+        n: p.help for n, p in running_app.panels.items()
+    }
+    assert {p.stem for p in HELP_DIR.glob("*.md")} == set(buttons)  # no tab without, no orphan
+    gui = running_app.server.gui
+    for name, button in buttons.items():
+        assert button.label == "How to"
+        before = set(gui._modal_handle_from_uuid)
+        for cb in list(button._impl.update_cb):  # a click with no client: the modal opens for all
+            cb(viser.GuiEvent(client=None, client_id=None, target=button))  # type: ignore[arg-type]
+        (uuid,) = set(gui._modal_handle_from_uuid) - before
+        modal = gui._modal_handle_from_uuid[uuid]
+        children = list(modal._children.values())
+        texts = [c.content for c in children if isinstance(c, viser.GuiMarkdownHandle)]
+        assert texts == [help_text(name)], name
+        assert len(texts[0].split()) > 40, name  # prose, not a stub
+        (close,) = [c for c in children if isinstance(c, viser.GuiButtonHandle)]
+        for cb in list(close._impl.update_cb):
+            cb(viser.GuiEvent(client=None, client_id=None, target=close))  # type: ignore[arg-type]
+        assert modal.closed and uuid not in gui._modal_handle_from_uuid
