@@ -162,6 +162,7 @@ def evaluate(ws: Workspace) -> dict:
         "K_source": report.get("K_source"),
     }
     rot_all, trans_all = [], []
+    threshold = ws.load().track.min_confidence
     for k, pid in enumerate(ids):
         name = by_id[pid]["name"]
         g = names_gt.index(gt_of[name])
@@ -181,6 +182,16 @@ def evaluate(ws: Workspace) -> dict:
             "trans_median_pct": 100 * float(np.median(trans)),
             "no_pose_pct": 100 * float(1 - posed[:F, k].mean()),
             "unseen_pct": 100 * float(1 - tr["valid"][:F, k].mean()),
+        }
+        # Does the confidence say where the track is wrong? Wrong: off the goal (3 deg, 2%).
+        low = tr["confidence"][:F, k] < threshold
+        wrong = (rot > 3.0) | (trans > 0.02)
+        out["parts"][name] |= {
+            "low_pct": 100 * float(low.mean()),
+            "low_but_right_pct": 100 * float((low & ~wrong).sum() / max((~wrong).sum(), 1)),
+            "wrong_flagged_pct": 100 * float((low & wrong).sum() / wrong.sum())
+            if wrong.any()
+            else None,
         }
     rot_c, trans_c = np.concatenate(rot_all), np.concatenate(trans_all)
     out["rot_median"] = float(np.median(rot_c))
@@ -295,7 +306,13 @@ def main() -> int:
         for part, v in res["parts"].items():
             print(
                 f"    {part:14s} rot med {v['rot_median']:.2f} p95 {v['rot_p95']:.2f} | trans med {v['trans_median_pct']:.2f}% | "
-                f"no pose {v['no_pose_pct']:.1f}%"
+                f"no pose {v['no_pose_pct']:.1f}% | low confidence {v['low_pct']:.0f}% of frames "
+                f"({v['low_but_right_pct']:.0f}% of the right ones"
+                + (
+                    f", {v['wrong_flagged_pct']:.0f}% of the wrong ones)"
+                    if v["wrong_flagged_pct"] is not None
+                    else ", none wrong)"
+                )
                 + (
                     f" (part unseen {v['unseen_pct']:.1f}%, the rest posed from the hand)"
                     if v["unseen_pct"] > v["no_pose_pct"]
@@ -328,6 +345,15 @@ def main() -> int:
     print(
         f"  frames the part unseen {unseen:6.2f} %     (posed from the carrying hand or gap-filled)"
     )
+    right_low = max(v["low_but_right_pct"] for v in per_part)
+    flagged = [v["wrong_flagged_pct"] for v in per_part if v["wrong_flagged_pct"] is not None]
+    print(
+        f"  right frames flagged   {right_low:6.1f} %     (low confidence where the track is within 3 deg, 2%: false alarms)"
+    )
+    if flagged:
+        print(
+            f"  wrong frames flagged   {min(flagged):6.1f} %     (low confidence where it is not: the worst part)"
+        )
     print(f"  grasped part right     {parts_ok!s:>6}       (target: every task, both hands)")
     print(f"  grasp frame error      {gerr:6d} frames (target <= 3)")
     print(

@@ -303,6 +303,13 @@ def _settle(
     return out, levelled
 
 
+def _root(scene: SceneModel, index: int) -> int:
+    """The index of the part's topmost ancestor (itself when it has no parent)."""
+    while (parent := scene.parts[index].parent) is not None:
+        index = parent
+    return index
+
+
 def _rides_on(scene: SceneModel, part: PartModel, ancestor: int) -> bool:
     """Whether ``part`` hangs (through its parents) from part ``ancestor``."""
     while part.parent is not None:
@@ -570,7 +577,16 @@ def run_track(
             carried[span.start : span.stop, p.index] = True
 
     # 2b. A free part at rest stands on the table: its depth along the camera ray from contact.
+    T_unsettled = T_cam.copy()
     settled, levelled = _settle(scene, T_cam, cam.T_world_cam, hulls, pins, tracked - set(unfound))
+    # Per part, the camera-frame move that takes its (and its root's) settled pose back: the
+    # confidence compares measurements with the track the measurements made, not with the
+    # table's correction of their depth and tilt.
+    unsettle = {
+        p.index: T_unsettled[:, r] @ np.linalg.inv(T_cam[:, r])
+        for p in scene.parts
+        for r in [_root(scene, p.index)]
+    }
     T_rigid[:, sorted(tracked)] = T_cam[:, sorted(tracked)]
 
     # 2c. Pieces the demo moves on their own.
@@ -633,10 +649,11 @@ def run_track(
     valid = np.zeros((F, len(scene.parts)), bool)
     low: list[dict[str, object]] = []
     for p, s in zip(scene.parts, smoothed, strict=True):
+        ref = unsettle[p.index] @ T_cam[:, p.index]
         final = SmoothedTrack(
             T=T_cam[:, p.index], valid=s.valid, outlier=s.outlier,
-            rot_dev_deg=_rot_dev(raw.T_cam_part[:, p.index], T_cam[:, p.index], raw.measured[:, p.index]),
-            trans_dev=_trans_dev(raw.T_cam_part[:, p.index], T_cam[:, p.index], raw.measured[:, p.index]),
+            rot_dev_deg=_rot_dev(raw.T_cam_part[:, p.index], ref, raw.measured[:, p.index]),
+            trans_dev=_trans_dev(raw.T_cam_part[:, p.index], ref, raw.measured[:, p.index], p.size),
             gap=s.gap,
         )  # fmt: skip
         pinned = np.zeros(F, bool)
@@ -857,8 +874,19 @@ def _rot_dev(T_raw: F64, T: F64, measured: npt.NDArray[np.bool_]) -> F64:
     return np.where(measured, np.degrees(np.arccos(cos)), np.nan)
 
 
-def _trans_dev(T_raw: F64, T: F64, measured: npt.NDArray[np.bool_]) -> F64:
-    return np.where(measured, np.linalg.norm(T_raw[:, :3, 3] - T[:, :3, 3], axis=1), np.nan)
+def _trans_dev(T_raw: F64, T: F64, measured: npt.NDArray[np.bool_], size: float) -> F64:
+    """``(F,)`` metres between the measured and final positions, as far as the image shows them.
+
+    Across the camera ray a move shifts the part's image by its full length; along the ray
+    it only scales the image, moving the outline by ``radius / depth`` of it. A monocular
+    measurement is weakest there (a model scaled a little off puts the part as much off in
+    depth, with no reprojection error), so that share counts scaled.
+    """
+    d = T_raw[:, :3, 3] - T[:, :3, 3]
+    depth = np.maximum(np.linalg.norm(T[:, :3, 3], axis=1), 1e-6)
+    along = np.einsum("fi,fi->f", d, T[:, :3, 3]) / depth
+    across = np.linalg.norm(d - along[:, None] * T[:, :3, 3] / depth[:, None], axis=1)
+    return np.where(measured, np.hypot(across, along * 0.5 * size / depth), np.nan)
 
 
 def _axis_hints(part: PartModel) -> F64 | None:

@@ -170,3 +170,7 @@ def test_the_toy_at_rest_stands_on_the_table(staged_toy: Path) -> None:
     # ... and upright as it stood in the scan (its frame has the scan's world axes).
     assert report["frames_levelled"][part.name] > 0.5 * before.sum()
     assert np.median(T[before, 2, 2]) > np.cos(np.radians(1e-6))
+    # Standing it on the table moved its depth and tilt off the measurements' (a scan scaled
+    # a little off puts it as much off in depth); the confidence does not take that as doubt.
+    threshold = ws.load().track.min_confidence
+    assert np.median(tr["confidence"][before, k]) >= threshold

@@ -15,6 +15,8 @@ from pathlib import Path
 import av
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.errors import R2R2RError
 from pipeline.geometry import as_matrix, from_matrix
@@ -86,6 +88,10 @@ def test_tracks_the_toy_and_writes_the_format(toy: Workspace) -> None:
     valid = tr["valid"][:, 0]
     assert (~valid).mean() < 0.25
     assert np.percentile(trans[valid], 95) < 0.5 and np.percentile(rot[valid], 95) < 8.0
+    # Where a measured pose is right, the confidence says so (the app flags the rest).
+    right = valid & (rot < 1.0) & (trans < 0.01)
+    sure = tr["confidence"][:, 0] >= toy.load().track.min_confidence
+    assert (sure & right).sum() > 0.75 * right.sum(), (right.sum(), (sure & right).sum())
     hands = np.load(toy.track_dir / "hands.npz")
     assert hands["keypoints_2d"].shape == (F, 1, 21, 2) and hands["keypoints_3d"].shape == (
         F,
@@ -436,3 +442,32 @@ def test_a_piece_cut_from_a_carried_part_rides_on_it(toy: Workspace, tmp_path: P
     scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
     (hand,) = events["hands"]
     assert abs(hand["grasp_frame"] - scene["grasp_frame"]["right"]) <= 6
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.tuples(*(st.floats(-0.3, 0.3),) * 2, st.floats(0.3, 1.5)),
+    st.floats(-0.05, 0.05),
+    st.floats(-0.05, 0.05),
+    st.floats(0.02, 0.4),
+)
+def test_the_confidence_counts_a_move_along_the_camera_ray_by_what_the_image_shows(
+    centre: tuple[float, float, float], along: float, across: float, size: float
+) -> None:
+    """Along the ray a move scales the part's image (radius / depth of it); across, it shifts it."""
+    from pipeline.track.stage import _trans_dev
+
+    c = np.asarray(centre)
+    depth = float(np.linalg.norm(c))
+    ray = c / depth
+    side = np.cross(ray, [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[:, :3, 3] = c
+    T_raw = T.copy()
+    T_raw[0, :3, 3] += along * ray
+    T_raw[1, :3, 3] += across * side
+    dev = _trans_dev(T_raw, T, np.array([True, True]), size)
+    assert dev[0] == pytest.approx(abs(along) * 0.5 * size / depth, abs=1e-9)
+    assert dev[1] == pytest.approx(abs(across), abs=1e-9)
+    assert np.isnan(_trans_dev(T_raw, T, np.array([False, True]), size)[0])
