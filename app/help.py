@@ -8,12 +8,21 @@ only text in them.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
 import viser
 
-STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+
+def _static_dir() -> Path:
+    """``static/`` of the checkout (an editable install), else the one a wheel installed."""
+    checkout = Path(__file__).resolve().parents[1] / "static"
+    installed = Path(sys.prefix) / "share" / "r2r2r" / "static"
+    return checkout if checkout.is_dir() or not installed.is_dir() else installed
+
+
+STATIC_DIR = _static_dir()
 HELP_DIR = STATIC_DIR / "help"
 
 
@@ -26,12 +35,11 @@ def help_text(name: str) -> str:
     return (HELP_DIR / f"{name}.md").read_text(encoding="utf-8")
 
 
-def show_help(gui: viser.GuiApi, name: str, title: str) -> viser.GuiModalHandle:
+def show_help(gui: viser.GuiApi, name: str, title: str) -> None:
     """Open the tab's help in a modal with a Close button."""
     with gui.add_modal(f"How to: {title}") as modal:
         gui.add_markdown(help_text(name))
         gui.add_button("Close").on_click(lambda _: modal.close())
-    return modal
 
 
 def add_help(gui: viser.GuiApi, name: str, title: str) -> viser.GuiButtonHandle:
