@@ -39,6 +39,8 @@ MISS_SHARE = 0.25  # the palm's displacement may miss the part's by this share o
 PAUSE_SHARE = 0.05  # ... and the palm may move this share of it a frame at the pick and the drop
 WITH_PALM = 0.4  # a part moves with the palm when their image velocities differ by under this share
 SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
+MISFIT = 2.0  # a measurement next to a loss with over this times the part's median error ...
+MAX_TRIM = 20  # ... joins the loss, up to this many frames each side
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,7 @@ def carry_losses(
     K: F64,
     part: int = 0,
     up: F64 | None = None,
+    error_px: F64 | None = None,
 ) -> tuple[F64, list[CarrySpan]]:
     """Fill the losses of one part that a hand on it spans with the hand's motion.
 
@@ -117,6 +120,14 @@ def carry_losses(
     sides of it and moved across it, one hand is seen in most of its frames with its
     fingertips on the part at both ends, and the hand's motion explains the part's (see
     :func:`_carry_one`). Other losses keep the gap fill of :mod:`.smooth`.
+
+    A part going into the hand (or coming out of it) is measured on a shrinking patch, and
+    its last poses before the loss drift while they still count as seen: on the full-size
+    toy the track ran 5.6 deg and 4.7 cm off over the 17 frames before it was lost, its
+    reprojection error rising steadily to three times the part's median. So the frames next
+    to a loss whose error is over ``MISFIT`` times the median (``error_px``) join it, at most
+    ``MAX_TRIM`` each side, and are carried with it when it is carried (and left as they
+    were when it is not).
 
     Args:
         T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).
@@ -128,33 +139,74 @@ def carry_losses(
         up: ``(3,)`` the world's up in the camera frame (the table's normal), or None; with
             it a carried part's depth comes from its image on the vertical plane of its pick
             and drop (:func:`_in_lift_plane`).
+        error_px: ``(F,)`` the measurements' mean reprojection error (inf where none), or
+            None to take the valid frames as they are.
 
     Returns:
-        ``(F, 4, 4)`` the track with the carried losses replaced, and the spans carried.
+        ``(F, 4, 4)`` the track with the carried losses replaced, and the spans carried
+        (which may take in valid frames next to a loss, see above).
     """
-    F, H = kp2d.shape[:2]
     out = np.array(T_cam_part, copy=True)
     spans: list[CarrySpan] = []
     seen = np.all(np.isfinite(kp2d), axis=(2, 3))  # (F, H)
-    for a, b in true_runs(~valid):
-        if a == 0 or b == F or b - a < MIN_GAP or not _moved(out[a - 1], out[b], size):
-            continue
-        best: tuple[int, int] | None = None  # (hand, the frame it is first seen on the part)
-        for h in range(H):
-            if seen[a:b, h].mean() < MIN_SEEN:
-                continue
-            fa = _hand_at_end(a - 1, 1, F, seen[:, h], kp2d[:, h], out, size, K)
-            fb = _hand_at_end(b, -1, F, seen[:, h], kp2d[:, h], out, size, K)
-            if fa is not None and fb is not None and (best is None or fa < best[1]):
-                best = (h, fa)
-        if best is None:
-            continue
-        h = best[0]
-        poses = _carry_one(out, a - 1, b, seen[:, h], kp2d[:, h], K, up)
-        if poses is not None:
-            out[a:b] = poses
-            spans.append(CarrySpan(part, h, a, b))
+    misfit = _misfits(valid, error_px)
+    floor = 0  # one past the frame after the last span carried: spans never share a frame
+    for loss in true_runs(~valid):
+        wide = _widen(*loss, valid, misfit)
+        for a, b in dict.fromkeys([(max(wide[0], floor), wide[1]), loss]):  # widened first
+            carry = _carry_loss(out, a, b, size, seen, kp2d, K, up)
+            if carry is not None:
+                out[a:b] = carry[1]
+                spans.append(CarrySpan(part, carry[0], a, b))
+                floor = b + 1
+                break
     return out, spans
+
+
+def _carry_loss(
+    T: F64, a: int, b: int, size: float, seen: B, kp2d: F64, K: F64, up: F64 | None
+) -> tuple[int, F64] | None:
+    """The carrying hand and the poses of frames ``[a, b)``, or None when no hand carries it."""
+    F, H = kp2d.shape[:2]
+    if a == 0 or b == F or b - a < MIN_GAP or not _moved(T[a - 1], T[b], size):
+        return None
+    best: tuple[int, int] | None = None  # (hand, the frame it is first seen on the part)
+    for h in range(H):
+        if seen[a:b, h].mean() < MIN_SEEN:
+            continue
+        fa = _hand_at_end(a - 1, 1, F, seen[:, h], kp2d[:, h], T, size, K)
+        fb = _hand_at_end(b, -1, F, seen[:, h], kp2d[:, h], T, size, K)
+        if fa is not None and fb is not None and (best is None or fa < best[1]):
+            best = (h, fa)
+    if best is None:
+        return None
+    poses = _carry_one(T, a - 1, b, seen[:, best[0]], kp2d[:, best[0]], K, up)
+    return None if poses is None else (best[0], poses)
+
+
+def _misfits(valid: B, error_px: F64 | None) -> B:
+    """``(F,)`` valid frames whose reprojection error is over ``MISFIT`` times the median."""
+    if error_px is None or not valid.any():
+        return np.zeros(len(valid), bool)
+    e = np.asarray(error_px, np.float64)
+    return valid & (e > MISFIT * float(np.median(e[valid])))
+
+
+def _widen(a: int, b: int, valid: B, misfit: B) -> tuple[int, int]:
+    """The loss ``[a, b)`` with the misfit valid frames next to it, on a side where a valid
+    frame that fits (the carry's end) lies within ``MAX_TRIM`` frames; else that side as is."""
+    F = len(valid)
+    start = a
+    while start > 0 and a - start < MAX_TRIM and misfit[start - 1]:
+        start -= 1
+    if start == 0 or not valid[start - 1] or misfit[start - 1]:
+        start = a
+    stop = b
+    while stop < F and stop - b < MAX_TRIM and misfit[stop]:
+        stop += 1
+    if stop == F or not valid[stop] or misfit[stop]:
+        stop = b
+    return start, stop
 
 
 def _carry_one(

@@ -570,8 +570,9 @@ def run_track(
         if p.index not in tracked or p.index in unfound:
             continue
         T_p, found = carry_losses(
-            T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index, up=T_cam_world[:3, 2]
-        )
+            T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index, up=T_cam_world[:3, 2],
+            error_px=raw.error_px[:, p.index],
+        )  # fmt: skip
         T_cam[:, p.index] = T_rigid[:, p.index] = T_p
         for span in found:
             carried[span.start : span.stop, p.index] = True
@@ -651,7 +652,7 @@ def run_track(
     for p, s in zip(scene.parts, smoothed, strict=True):
         ref = unsettle[p.index] @ T_cam[:, p.index]
         final = SmoothedTrack(
-            T=T_cam[:, p.index], valid=s.valid, outlier=s.outlier,
+            T=T_cam[:, p.index], valid=s.valid & ~carried[:, p.index], outlier=s.outlier,
             rot_dev_deg=_rot_dev(raw.T_cam_part[:, p.index], ref, raw.measured[:, p.index]),
             trans_dev=_trans_dev(raw.T_cam_part[:, p.index], ref, raw.measured[:, p.index], p.size),
             gap=s.gap,

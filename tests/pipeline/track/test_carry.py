@@ -174,3 +174,33 @@ def test_a_lifted_part_keeps_its_depth_on_the_plane_of_its_pick_and_drop() -> No
     err_lerp = np.linalg.norm(lerp[LOST:FOUND, :3, 3] - p[LOST:FOUND], axis=1)
     assert err_lerp.max() > 0.03 and err.max() < 0.25 * err_lerp.max(), (err.max(), err_lerp.max())
     assert np.allclose(_uv(plane)[LOST:FOUND], _uv(lerp)[LOST:FOUND])  # the same image path
+
+
+def test_the_drifting_poses_before_a_loss_into_the_hand_are_carried_with_it() -> None:
+    """The part goes into the hand: its last four poses before the loss drift 8-32 px off as
+    the patch it is measured on shrinks, their reprojection error rising to 3x the median.
+    Those join the loss and are carried with it; without the errors they stay as measured,
+    and the carry (from the drifted pose, which does not move with the palm) is not made."""
+    truth, _, kp = _pick_and_place(np.random.default_rng(4))
+    lost, drifted = PICK + 5, 4
+    valid = np.ones(F, bool)
+    valid[lost:FOUND] = False
+    uv = _uv(truth)
+    seen_uv = uv.copy()
+    seen_uv[lost - drifted : lost] += np.outer(np.arange(1, drifted + 1), [8.0, 0.0])
+    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
+    seen_uv[lost:FOUND] = (1 - s[:, None]) * seen_uv[lost - 1] + s[:, None] * uv[FOUND]
+    measured = _poses(seen_uv)
+    error_px = np.full(F, 0.4)
+    error_px[lost - drifted : lost] = np.linspace(0.9, 1.3, drifted)
+    before, spans_before = carry_losses(measured, valid, SIZE, kp, K)
+    out, spans = carry_losses(measured, valid, SIZE, kp, K, error_px=error_px)
+    assert spans_before == []
+    assert spans == [CarrySpan(part=0, hand=0, start=lost - drifted, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - uv, axis=1)[lost - drifted : FOUND]
+    err_before = np.linalg.norm(_uv(before) - uv, axis=1)[lost - drifted : FOUND]
+    assert err.max() < 4.0 and err_before.max() > 25.0, (err.max(), err_before.max())
+    # A loss the hand does not carry keeps its neighbours as they were.
+    kp[lost - drifted : FOUND] = np.nan
+    same, none = carry_losses(measured, valid, SIZE, kp, K, error_px=error_px)
+    assert none == [] and np.array_equal(same, measured)
