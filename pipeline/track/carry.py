@@ -122,12 +122,11 @@ def carry_losses(
     :func:`_carry_one`). Other losses keep the gap fill of :mod:`.smooth`.
 
     A part going into the hand (or coming out of it) is measured on a shrinking patch, and
-    its last poses before the loss drift while they still count as seen: on the full-size
-    toy the track ran 5.6 deg and 4.7 cm off over the 17 frames before it was lost, its
-    reprojection error rising steadily to three times the part's median. So the frames next
-    to a loss whose error is over ``MISFIT`` times the median (``error_px``) join it, at most
-    ``MAX_TRIM`` each side, and are carried with it when it is carried (and left as they
-    were when it is not).
+    its last poses before the loss drift while they still count as seen: the small toy's
+    last four ran to 6.9 deg off, their reprojection error rising to four times the part's
+    median. So the frames next to a loss whose error is over ``MISFIT`` times the median
+    (``error_px``) join it, at most ``MAX_TRIM`` each side, and are carried with it when it
+    is carried (and left as they were when it is not).
 
     Args:
         T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).
@@ -139,8 +138,9 @@ def carry_losses(
         up: ``(3,)`` the world's up in the camera frame (the table's normal), or None; with
             it a carried part's depth comes from its image on the vertical plane of its pick
             and drop (:func:`_in_lift_plane`).
-        error_px: ``(F,)`` the measurements' mean reprojection error (inf where none), or
-            None to take the valid frames as they are.
+        error_px: ``(F,)`` the measurements' mean reprojection error (inf where none: such a
+            valid frame, a user's fix, is never taken in), or None to take the valid frames
+            as they are.
 
     Returns:
         ``(F, 4, 4)`` the track with the carried losses replaced, and the spans carried
@@ -189,7 +189,10 @@ def _misfits(valid: B, error_px: F64 | None) -> B:
     if error_px is None or not valid.any():
         return np.zeros(len(valid), bool)
     e = np.asarray(error_px, np.float64)
-    return valid & (e > MISFIT * float(np.median(e[valid])))
+    measured = valid & np.isfinite(e)
+    if not measured.any():
+        return np.zeros(len(valid), bool)
+    return measured & (e > MISFIT * float(np.median(e[measured])))
 
 
 def _widen(a: int, b: int, valid: B, misfit: B) -> tuple[int, int]:

@@ -200,6 +200,11 @@ def test_the_drifting_poses_before_a_loss_into_the_hand_are_carried_with_it() ->
     err = np.linalg.norm(_uv(out) - uv, axis=1)[lost - drifted : FOUND]
     err_before = np.linalg.norm(_uv(before) - uv, axis=1)[lost - drifted : FOUND]
     assert err.max() < 4.0 and err_before.max() > 25.0, (err.max(), err_before.max())
+    # A frame with no measured error (a user's fix) next to the loss is never taken in.
+    fixed = error_px.copy()
+    fixed[lost - 1] = np.inf
+    _, spans_fixed = carry_losses(measured, valid, SIZE, kp, K, error_px=fixed)
+    assert all(s.start >= lost for s in spans_fixed)
     # A loss the hand does not carry keeps its neighbours as they were.
     kp[lost - drifted : FOUND] = np.nan
     same, none = carry_losses(measured, valid, SIZE, kp, K, error_px=error_px)
