@@ -181,6 +181,13 @@ def _enough_iterations(n: int, min_inliers: int, cap: int, confidence: float = 0
     return int(min(cap, max(1, math.ceil(math.log(1.0 - confidence) / math.log(1.0 - w)))))
 
 
+def _root(scene: SceneModel, index: int) -> int:
+    """The index of the part's topmost ancestor (itself when it has no parent)."""
+    while (parent := scene.parts[index].parent) is not None:
+        index = parent
+    return index
+
+
 class Matcher:
     """Descriptor matching of frame features against the scan's 3D points.
 
@@ -201,6 +208,20 @@ class Matcher:
             [p.points for p in chosen] + ([scene.table_points] if table else [])
         ).astype(np.float32)
         self.descriptors = np.concatenate(descs).astype(np.float32)
+        # Per part, the other parts of its object (same root) and, per pair, the scan-time
+        # offset ``T_part_other``: an object the cut split into pieces has each piece's points
+        # too few to find alone, but together, as the scan holds them, they are the object's.
+        self.root = {p.index: _root(scene, p.index) for p in chosen}
+        root = self.root
+        self.family = {
+            p.index: [q.index for q in chosen if q.index != p.index and root[q.index] == root[p.index]]
+            for p in chosen
+        }  # fmt: skip
+        self.offset = {
+            (p.index, q): np.linalg.inv(p.T_world_part_scan) @ scene.parts[q].T_world_part_scan
+            for p in chosen
+            for q in self.family[p.index]
+        }
         self._flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 48})
         if len(self.descriptors) >= 2:
             self._flann.add([self.descriptors])
@@ -260,15 +281,60 @@ def initialise_parts(
     out: dict[int, PoseFit] = {}
     for p in parts:
         sel = matcher.labels[ti] == p
-        if sel.sum() < MIN_INLIERS:
-            continue
-        fit = solve_pose(
-            matcher.points[ti[sel]],
-            feats.xy[qi[sel]],
-            K,
-            guess=None if guesses is None else guesses.get(p),
-            iterations=1000,
-        )
+        fit = None
+        if sel.sum() >= MIN_INLIERS:
+            fit = solve_pose(
+                matcher.points[ti[sel]],
+                feats.xy[qi[sel]],
+                K,
+                guess=None if guesses is None else guesses.get(p),
+                iterations=1000,
+            )
         if fit is not None:
             out[p] = fit
+    # An object none of whose parts is found alone (pieces the cut split it into, each too
+    # poor in matches) is found whole; where one piece is found, the others are seated on it
+    # by the tracker, which knows their joints, and must not be put back where the scan had
+    # them (an opened drawer).
+    for p in sorted(parts, key=lambda i: matcher.root.get(i) != i):  # the object's root first
+        family = matcher.family.get(p, [])
+        if p not in out and family and not any(q in out for q in family):
+            fit = _with_family(p, qi, ti, feats, matcher, K, guesses)
+            if fit is not None:
+                out[p] = fit
     return out
+
+
+def _with_family(
+    p: int,
+    qi: npt.NDArray[np.intp],
+    ti: npt.NDArray[np.intp],
+    feats: Features,
+    matcher: Matcher,
+    K: F64,
+    guesses: dict[int, F64] | None,
+) -> PoseFit | None:
+    """Part ``p``'s pose from its own matches and its object's other parts', as in the scan.
+
+    For a part too poor in matches to be found alone (a piece the cut split off by colour):
+    the pose holds while the object is as it was scanned, as a demo starts, and tracking
+    takes over from there.
+    """
+    labels = matcher.labels[ti]
+    pts: list[F64] = [matcher.points[ti[labels == p]].astype(np.float64)]
+    xy = [feats.xy[qi[labels == p]]]
+    for q in matcher.family[p]:
+        sel = labels == q
+        if sel.any():
+            T = matcher.offset[p, q]
+            pts.append(matcher.points[ti[sel]].astype(np.float64) @ T[:3, :3].T + T[:3, 3])
+            xy.append(feats.xy[qi[sel]])
+    if sum(len(x) for x in pts) < MIN_INLIERS:
+        return None
+    return solve_pose(
+        np.concatenate(pts).astype(np.float32),
+        np.concatenate(xy),
+        K,
+        guess=None if guesses is None else guesses.get(p),
+        iterations=1000,
+    )

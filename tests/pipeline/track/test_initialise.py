@@ -142,3 +142,41 @@ def test_frame_descriptors_match_the_scans_colmap_descriptors() -> None:
     # On this photo: 326 of 364 OpenCV keypoints matched right against 269 without root_sift.
     assert rooted > 1.1 * plain and rooted > 0.8 * len(cv_xy)
     assert np.allclose(np.linalg.norm(root_sift(cv_desc[:50]) / 512.0, axis=1), 1.0, atol=0.05)
+
+
+def test_an_object_cut_into_pieces_too_poor_to_find_alone_is_found_whole() -> None:
+    """Three pieces of one object, 8 matches each (under MIN_INLIERS): none is found alone;
+    together, as the scan holds them, the object is, and its root first. A piece of an object
+    another piece of which is found alone is left to the tracker (it may have moved on it)."""
+    rng = np.random.default_rng(2)
+    T_scan = [
+        _pose([0, 0, 0], [0, 0, 0]),
+        _pose([0, 0, 0.3], [0.04, 0, 0]),
+        _pose([0.2, 0, 0], [0, 0.04, 0.02]),
+    ]
+    parts, frame_xy, frame_desc = [], [], []
+    T = _pose([0.1, 0.4, -0.2], [0.0, 0.02, 0.5])  # the root's pose in the frame
+    for i, Ts in enumerate(T_scan):
+        world = rng.uniform(-0.03, 0.03, (8, 3)) + Ts[:3, 3]
+        local = (world - Ts[:3, 3]) @ Ts[:3, :3]  # the piece's own frame
+        desc = rng.integers(0, 120, (8, 128)).astype(np.float32)
+        parts.append(
+            PartModel(i, i, f"piece{i}", None if i == 0 else 0, Ts, np.full(3, 0.06),
+                      local.astype(np.float32), desc, None)
+        )  # fmt: skip
+        frame_xy.append(_project(T, world))
+        frame_desc.append(desc + rng.normal(0, 2, desc.shape))
+    table_desc = rng.integers(0, 120, (50, 128)).astype(np.float32)
+    scene = SceneModel(
+        tuple(parts), rng.uniform(-0.3, 0.3, (50, 3)).astype(np.float32), table_desc, None, None
+    )
+    frame = Features(
+        np.concatenate(frame_xy).astype(np.float32), np.concatenate(frame_desc).astype(np.float32)
+    )
+    matcher = Matcher(scene)
+    fits = initialise_parts(frame, matcher, K, [2, 1, 0])
+    assert list(fits) == [0]  # the root, found whole; its pieces are then seated on it
+    assert np.linalg.norm(fits[0].T_cam_part[:3, 3] - T[:3, 3]) < 1e-3
+    assert fits[0].inliers >= 20
+    # Alone, each piece is too poor to be found.
+    assert initialise_parts(frame, Matcher(scene, parts=[1]), K, [1]) == {}
