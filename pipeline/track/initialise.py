@@ -293,12 +293,13 @@ def initialise_parts(
         if fit is not None:
             out[p] = fit
     # An object none of whose parts is found alone (pieces the cut split it into, each too
-    # poor in matches) is found whole; where one piece is found, the others are seated on it
-    # by the tracker, which knows their joints, and must not be put back where the scan had
-    # them (an opened drawer).
+    # poor in matches) is found whole, when it is looked for whole; where one piece is found
+    # or tracked, the others are seated on it by the tracker, which knows their joints, and
+    # must not be put back where the scan had them (an opened drawer).
     for p in sorted(parts, key=lambda i: matcher.root.get(i) != i):  # the object's root first
         family = matcher.family.get(p, [])
-        if p not in out and family and not any(q in out for q in family):
+        whole = family and all(q in parts for q in family)
+        if p not in out and whole and not any(q in out for q in family):
             fit = _with_family(p, qi, ti, feats, matcher, K, guesses)
             if fit is not None:
                 out[p] = fit

@@ -180,3 +180,6 @@ def test_an_object_cut_into_pieces_too_poor_to_find_alone_is_found_whole() -> No
     assert fits[0].inliers >= 20
     # Alone, each piece is too poor to be found.
     assert initialise_parts(frame, Matcher(scene, parts=[1]), K, [1]) == {}
+    # Looked for while the rest of its object is tracked (a drawer lost on its cabinet), a
+    # piece is not put back where the scan had it.
+    assert initialise_parts(frame, matcher, K, [1, 2]) == {}
