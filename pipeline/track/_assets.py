@@ -73,6 +73,12 @@ class SceneModel:
     K_scan: F64 | None
     scan_size: tuple[int, int] | None
 
+    def root(self, index: int) -> int:
+        """The index of part ``index``'s topmost ancestor (itself when it has no parent)."""
+        while (parent := self.parts[index].parent) is not None:
+            index = parent
+        return index
+
 
 def _read_json(path: Path) -> dict:
     try:

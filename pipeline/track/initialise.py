@@ -181,13 +181,6 @@ def _enough_iterations(n: int, min_inliers: int, cap: int, confidence: float = 0
     return int(min(cap, max(1, math.ceil(math.log(1.0 - confidence) / math.log(1.0 - w)))))
 
 
-def _root(scene: SceneModel, index: int) -> int:
-    """The index of the part's topmost ancestor (itself when it has no parent)."""
-    while (parent := scene.parts[index].parent) is not None:
-        index = parent
-    return index
-
-
 class Matcher:
     """Descriptor matching of frame features against the scan's 3D points.
 
@@ -211,7 +204,7 @@ class Matcher:
         # Per part, the other parts of its object (same root) and, per pair, the scan-time
         # offset ``T_part_other``: an object the cut split into pieces has each piece's points
         # too few to find alone, but together, as the scan holds them, they are the object's.
-        self.root = {p.index: _root(scene, p.index) for p in chosen}
+        self.root = {p.index: scene.root(p.index) for p in chosen}
         root = self.root
         self.family = {
             p.index: [q.index for q in chosen if q.index != p.index and root[q.index] == root[p.index]]

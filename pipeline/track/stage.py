@@ -303,13 +303,6 @@ def _settle(
     return out, levelled
 
 
-def _root(scene: SceneModel, index: int) -> int:
-    """The index of the part's topmost ancestor (itself when it has no parent)."""
-    while (parent := scene.parts[index].parent) is not None:
-        index = parent
-    return index
-
-
 def _rides_on(scene: SceneModel, part: PartModel, ancestor: int) -> bool:
     """Whether ``part`` hangs (through its parents) from part ``ancestor``."""
     while part.parent is not None:
@@ -588,7 +581,7 @@ def run_track(
     unsettle = {
         p.index: T_unsettled[:, r] @ np.linalg.inv(T_cam[:, r])
         for p in scene.parts
-        for r in [_root(scene, p.index)]
+        for r in [scene.root(p.index)]
     }
     T_rigid[:, sorted(tracked)] = T_cam[:, sorted(tracked)]
 

@@ -183,3 +183,14 @@ def test_an_object_cut_into_pieces_too_poor_to_find_alone_is_found_whole() -> No
     # Looked for while the rest of its object is tracked (a drawer lost on its cabinet), a
     # piece is not put back where the scan had it.
     assert initialise_parts(frame, matcher, K, [1, 2]) == {}
+
+
+def test_a_parts_root_is_its_topmost_ancestor() -> None:
+    """A grandchild's root is the free object it hangs from; a free part is its own root."""
+    z = np.zeros((0, 3), np.float32)
+    parts = tuple(
+        PartModel(i, i, f"p{i}", parent, np.eye(4), np.ones(3), z, np.zeros((0, 128), np.float32), None)
+        for i, parent in enumerate([None, 0, 1, None])
+    )  # fmt: skip
+    scene = SceneModel(parts, z, np.zeros((0, 128), np.float32), None, None)
+    assert [scene.root(i) for i in range(4)] == [0, 0, 0, 3]
