@@ -41,6 +41,8 @@ WITH_PALM = 0.4  # a part moves with the palm when their image velocities differ
 SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
 MISFIT = 2.0  # a measurement next to a loss with over this times the part's median error ...
 MAX_TRIM = 20  # ... joins the loss, up to this many frames each side
+RISE_STEP = 0.05  # ... with the frames its error rose over, by this share of the median a frame
+MAX_SCALE = 2.0  # the part's image moves up to this many times the palm's, or this share of it
 
 
 @dataclass(frozen=True)
@@ -125,8 +127,10 @@ def carry_losses(
     its last poses before the loss drift while they still count as seen: the small toy's
     last four ran to 6.9 deg off, their reprojection error rising to four times the part's
     median. So the frames next to a loss whose error is over ``MISFIT`` times the median
-    (``error_px``) join it, at most ``MAX_TRIM`` each side, and are carried with it when it
-    is carried (and left as they were when it is not).
+    (``error_px``) join it, with those over which it rose to that, frame over frame (the
+    full-size toy's drift began 5 frames before its error crossed the line), at most
+    ``MAX_TRIM`` each side.
+    They are carried with the loss when it is carried (and left as they were when it is not).
 
     Args:
         T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).
@@ -185,14 +189,27 @@ def _carry_loss(
 
 
 def _misfits(valid: B, error_px: F64 | None) -> B:
-    """``(F,)`` valid frames whose reprojection error is over ``MISFIT`` times the median."""
+    """``(F,)`` valid frames whose reprojection error is over ``MISFIT`` times the median,
+    with the frames over which it rose to that (or fell from it)."""
     if error_px is None or not valid.any():
         return np.zeros(len(valid), bool)
     e = np.asarray(error_px, np.float64)
     measured = valid & np.isfinite(e)
     if not measured.any():
         return np.zeros(len(valid), bool)
-    return measured & (e > MISFIT * float(np.median(e[measured])))
+    median = float(np.median(e[measured]))
+    out = measured & (e > MISFIT * median)
+    step = RISE_STEP * median
+    # A drift begins where the error began to rise: flow points that slide keep fitting
+    # one another, so the error climbs frame over frame from the last re-anchor (and falls
+    # so after a loss, as the part comes out of the hand).
+    for a, b in true_runs(out):
+        while a >= 2 and measured[a - 2 : a].all() and e[a - 1] > e[a - 2] + step:
+            a -= 1
+        while b + 1 < len(e) and measured[b : b + 2].all() and e[b] > e[b + 1] + step:
+            b += 1
+        out[a:b] = True
+    return out
 
 
 def _widen(a: int, b: int, valid: B, misfit: B) -> tuple[int, int]:
@@ -220,13 +237,18 @@ def _carry_one(
     ``last`` and ``nxt`` are the frames the part is seen in either side of the loss. The
     hand picks the part up at frame ``g`` and puts it down at ``r``: of the pairs that pass
     both gates, the one whose palm displacement in the image best matches the part's, at
-    frames the palm is slow (a hand
-    pauses to close and to open; an end where the part is seen moving with the palm needs
-    no pause: the part is in the hand there). In between, the part's image keeps its
-    offset from the palm's centroid (what is left at ``r`` spread over the carry); its
-    depth and rotation go from those at ``last`` to those at ``nxt`` as the palm covers its
-    path. None when the hand's motion does not explain the part's (no pick and drop at
-    pauses that match its displacement): the gap fill stands.
+    frames the palm is slow (a hand pauses to close and to open; an end where the part is
+    seen moving with the palm needs no pause: the part is in the hand there).
+
+    In between, the part's image moves as the palm's does, scaled: a palm nearer the camera
+    than the part moves further in the image, and a hand turning as it carries moves a part
+    held away from the palm by less or more than the palm (the full-size toy's image moved
+    0.55-0.7 times its palm's). The scale is the one that best maps the palm's displacement
+    from ``g`` to ``r`` onto the part's, within ``1 / MAX_SCALE .. MAX_SCALE``; what it
+    leaves at ``r`` is spread over the carry. Depth and rotation go from those at ``last``
+    to those at ``nxt`` as the palm covers its path. None when the hand's motion does not
+    explain the part's (no pick and drop at pauses that match its displacement): the gap
+    fill stands.
     """
     frames = np.arange(last, nxt + 1)
     n = len(frames)
@@ -247,7 +269,9 @@ def _carry_one(
         pause_g[0] = 0.0
     if _with_palm(T, nxt, nxt + 1, K, kp2d):
         pause_r[-1] = 0.0
-    miss = np.linalg.norm(P[None, :] - P[:, None] - d, axis=2)  # [g, r]
+    D = P[None, :] - P[:, None]  # [g, r] the palm's image displacement from g to r
+    scale = np.clip((D @ d) / np.maximum((D * D).sum(axis=2), 1e-9), 1 / MAX_SCALE, MAX_SCALE)
+    miss = np.linalg.norm(scale[..., None] * D - d, axis=2)  # [g, r]
     travel = float(np.linalg.norm(d))
     cost = miss + PAUSE_FRAMES * (pause_g[:, None] + pause_r[None, :])
     cost[np.tril_indices(n)] = np.inf  # g < r
@@ -263,7 +287,7 @@ def _carry_one(
     path = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
     u = np.clip((path - path[g]) / max(path[r] - path[g], 1e-9), 0.0, 1.0)  # carry progress
     s = np.clip((np.arange(n) - g) / max(r - g, 1), 0.0, 1.0)[:, None]
-    carried = uv[0] + (P - P[g]) + s * (d - (P[r] - P[g]))
+    carried = uv[0] + scale[g, r] * (P - P[g]) + s * (d - scale[g, r] * (P[r] - P[g]))
     k = np.arange(n)[:, None]
     uv_part = np.where(k < g, uv[0], np.where(k > r, uv[1], carried))
     z = (1 - u) * c[0, 2] + u * c[1, 2]

@@ -43,20 +43,24 @@ def _hand(palm: np.ndarray, tips: np.ndarray, rng: np.random.Generator) -> np.nd
     return kp[:, None]
 
 
-def _pick_and_place(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Truth, the linear gap fill and the hand of a pick-and-place lost under the hand."""
+def _pick_and_place(
+    rng: np.random.Generator, gain: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Truth, the linear gap fill and the hand of a pick-and-place lost under the hand.
+
+    The palm's image moves ``gain`` times the part's while it carries it (1: rigidly)."""
     uv = _part_uv()
-    palm = uv + OFFSET
+    palm = uv[PICK] + gain * (uv - uv[PICK]) + OFFSET
     approach = _ease((np.arange(F) - 5) / (PICK - 2 - 5))  # arrives, pauses, then picks
     palm[:PICK] = (1 - approach[:PICK, None]) * np.array([150.0, 150.0]) + approach[:PICK, None] * (
         uv[PICK] + OFFSET
     )
     leave = _ease((np.arange(F) - (DROP + 2)) / 13.0)  # pauses, then withdraws
-    palm[DROP:] = (1 - leave[DROP:, None]) * (uv[DROP] + OFFSET) + leave[DROP:, None] * np.array(
+    palm[DROP:] = (1 - leave[DROP:, None]) * palm[DROP] + leave[DROP:, None] * np.array(
         [550.0, 100.0]
     )
     tips = np.where((np.arange(F) < PICK)[:, None], palm - OFFSET, uv)
-    tips[DROP:] = palm[DROP:] - OFFSET
+    tips[DROP:] = uv[DROP] + palm[DROP:] - palm[DROP]
     fill_uv = uv.copy()
     s = (np.arange(LOST, FOUND) - (LOST - 1)) / (FOUND - LOST + 1)
     fill_uv[LOST:FOUND] = (1 - s[:, None]) * uv[LOST - 1] + s[:, None] * uv[FOUND]
@@ -209,3 +213,39 @@ def test_the_drifting_poses_before_a_loss_into_the_hand_are_carried_with_it() ->
     kp[lost - drifted : FOUND] = np.nan
     same, none = carry_losses(measured, valid, SIZE, kp, K, error_px=error_px)
     assert none == [] and np.array_equal(same, measured)
+
+
+def test_a_part_whose_image_moves_less_than_the_palm_is_carried_at_that_scale() -> None:
+    """A hand nearer the camera than the part (or turning it as it carries it) moves its
+    palm 1.6 times as far in the image as the part: the palm's path is followed, scaled."""
+    truth, fill, kp = _pick_and_place(np.random.default_rng(6), gain=1.6)
+    out, spans = carry_losses(fill, _valid(), SIZE, kp, K)
+    assert spans == [CarrySpan(part=0, hand=0, start=LOST, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - _uv(truth), axis=1)[LOST:FOUND]
+    err_fill = np.linalg.norm(_uv(fill) - _uv(truth), axis=1)[LOST:FOUND]
+    assert err.max() < 4.0 and err_fill.max() > 25.0, (err.max(), err_fill.max())
+    # A palm moving 3 times as far is past what a scale explains: no carry.
+    _, fill, kp = _pick_and_place(np.random.default_rng(6), gain=3.0)
+    out, spans = carry_losses(fill, _valid(), SIZE, kp, K)
+    assert spans == [] and np.array_equal(out, fill)
+
+
+def test_a_drift_is_carried_from_where_its_error_began_to_rise() -> None:
+    """The last eight poses before the loss drift, 6 px more each frame; their error rises
+    from the median, and only the last four are over twice it. All eight join the loss."""
+    truth, _, kp = _pick_and_place(np.random.default_rng(7))
+    lost, drifted = PICK + 10, 8
+    valid = np.ones(F, bool)
+    valid[lost:FOUND] = False
+    uv = _uv(truth)
+    seen_uv = uv.copy()
+    seen_uv[lost - drifted : lost] += np.outer(np.arange(1, drifted + 1), [6.0, 0.0])
+    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
+    seen_uv[lost:FOUND] = (1 - s[:, None]) * seen_uv[lost - 1] + s[:, None] * uv[FOUND]
+    measured = _poses(seen_uv)
+    error_px = 0.4 + np.random.default_rng(8).uniform(-0.02, 0.02, F)
+    error_px[lost - drifted : lost] = np.linspace(0.5, 1.2, drifted)
+    out, spans = carry_losses(measured, valid, SIZE, kp, K, error_px=error_px)
+    assert spans == [CarrySpan(part=0, hand=0, start=lost - drifted, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - uv, axis=1)[lost - drifted : FOUND]
+    assert err.max() < 4.0, err.max()
