@@ -12,12 +12,14 @@ So the axis comes from the joint fit (:mod:`.articulation`), which the
 rotations alone give well. The hinge point, which the drifting translations
 cannot give, comes from the texture: a grid around the child and a finer one
 around its contact with the parent are scored on a few turned frames (the best
-angle near the fit's), the best and the priors (the fit's hinge, the contact)
+angle within 40 deg of the fit's, which the flow under-reads), the best and the
+priors (the fit's hinge, the contact)
 refined by a pattern search; the candidates are then compared on frames spread
 over the whole video, where the true hinge stood out on four scans of the faucet
 when the few frames alone did not. The angle per frame comes from the score over
 an angle grid, chosen jointly over the video by dynamic programming with a cost
-on turning, so a frame that shows little of the part follows its neighbours.
+on turning, so a frame that shows little of the part follows its neighbours; the
+grid spans the fit's range and grows where the chosen path meets its edge.
 """
 
 from __future__ import annotations
@@ -41,14 +43,16 @@ MAX_VERTICES = 2000  # texture points a score uses (every k-th vertex)
 SEARCH_FRAMES = 6  # turned frames the hinge search runs on: the clearest of as many spans
 CHECK_FRAMES = 30  # frames (evenly spread) on which the hinge candidates are compared ...
 CHECK_STEP_DEG = 3.0  # ... over an angle grid this fine
-HINGE_GRID = 7  # hinge points per side of the first grid around the child ...
+HINGE_GRID = 19  # hinge points per side of the first grid around the child (1 cm apart) ...
 HINGE_REACH = 0.5  # ... which spans this share of the child's size either way
 HINGE_STARTS = 3  # the best candidates refined by a pattern search ...
 HINGE_TOL_M = 0.002  # ... down to this step
-SEARCH_SPAN_DEG = 20.0  # in the hinge search, angles this far either side of the fit's
+SEARCH_SPAN_DEG = 40.0  # in the hinge search, angles this far either side of the fit's
 SEARCH_STEP_DEG = 4.0
 MARGIN_DEG = 15.0  # the angle grid reaches this far beyond the fit's range
 STEP_DEG = 1.5
+GROW_DEG = 30.0  # a path at the angle grid's edge grows it this far on that side ...
+GROW_TIMES = 3  # ... at most this many times
 TURN_COST = 0.02  # score per degree of turn between frames (0.01 let a leaving hand pull a handle 20 deg back)
 SMOOTH_FRAMES = 9  # window of the quadratic filter over the angles the path picked
 
@@ -302,8 +306,9 @@ def track_on_joint(
             hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
             ranked = sorted(((total(q), i) for i, q in enumerate(hinges)), reverse=True)
             # The best few, and the priors: the score peaks sharply at the hinge (1.6 cm off
-            # put a full-size faucet handle turned 57 deg on the wrong pixels), and on one scan
-            # the fit's hinge was that close while the grid's nodes, 3 cm apart, all missed.
+            # put a full-size faucet handle turned 57 deg on the wrong pixels; 1 cm off halves
+            # it). With nodes 3 cm apart, two of five faucet scans missed the hinge by 3.6 and
+            # 14.5 cm; at 1 cm apart none did (the true hinge, scored, had won on both).
             starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
             value = {i: t for t, i in ranked}
             found = [
@@ -315,31 +320,59 @@ def track_on_joint(
         # The grid holds 0 (the scan's configuration) exactly.
         step = np.radians(STEP_DEG)
         grid = np.arange(np.floor(lo / step), np.ceil(hi / step) + 1) * step
-        S = np.full((F, len(grid)), np.nan)
-        n = np.zeros((F, len(grid)), np.int64)
         fit_score = np.full(F, np.nan)
         fitted = T_cam_parent @ joint.motion(seed) @ T_parent_child_scan
-
         fit_samples = np.zeros(F, np.int64)
         own_score = np.full(F, np.nan)  # the child's own track's
         own = fitted if T_cam_child is None else np.asarray(T_cam_child, np.float64)
 
-        def scored(
-            item: tuple[int, npt.NDArray[np.uint8]],
-        ) -> tuple[int, F64, npt.NDArray[np.int64], F64, npt.NDArray[np.int64]]:
-            f, bgr = item
-            usable = view(f, bgr)
-            s, k = scores(f, bgr, usable, origin, grid)
-            fs, fn = pose_scores(bgr, usable, np.stack([fitted[f], own[f]]), tex, K, min_samples)
-            return f, s, k, fs, fn
+        def grid_scores(angles: F64, first: bool) -> tuple[F64, npt.NDArray[np.int64]]:
+            """``(F, len(angles))`` scores and samples of the posed frames at ``angles``; the
+            first pass also scores the fit's and the child's own poses."""
+            S = np.full((F, len(angles)), np.nan)
+            n = np.zeros((F, len(angles)), np.int64)
 
-        posed_frames = ((f, bgr) for f, bgr in islice(enumerate(frames()), F) if ok[f])
-        for f, s, k, fs, fn in ordered_map(pool, scored, posed_frames):
-            S[f], n[f], fit_score[f], own_score[f], fit_samples[f] = s, k, fs[0], fs[1], fn[0]
+            def scored(
+                item: tuple[int, npt.NDArray[np.uint8]],
+            ) -> tuple[int, F64, npt.NDArray[np.int64], tuple[F64, npt.NDArray[np.int64]] | None]:
+                f, bgr = item
+                usable = view(f, bgr)
+                s, k = scores(f, bgr, usable, origin, angles)
+                poses = np.stack([fitted[f], own[f]])
+                return (
+                    f,
+                    s,
+                    k,
+                    (pose_scores(bgr, usable, poses, tex, K, min_samples) if first else None),
+                )
+
+            posed_frames = ((f, bgr) for f, bgr in islice(enumerate(frames()), F) if ok[f])
+            for f, s, k, fit in ordered_map(pool, scored, posed_frames):
+                S[f], n[f] = s, k
+                if fit is not None:
+                    fit_score[f], own_score[f], fit_samples[f] = fit[0][0], fit[0][1], fit[1][0]
+            return S, n
+
+        S, n = grid_scores(grid, True)
         if not np.isfinite(S).any():
             return None
         path = _best_path(S, STEP_DEG)
         rows = np.arange(F)
+        # A path that reaches the grid's edge may go on past it: the flow's joint had seen 27
+        # deg of one small faucet's 57 deg turn. The grid grows on that side and the path is
+        # found again.
+        for _ in range(GROW_TIMES):
+            edge = np.isfinite(S[rows, path])
+            grow = np.arange(1, round(GROW_DEG / STEP_DEG) + 1) * step
+            below = grid[0] - grow[::-1] if (edge & (path == 0)).any() else grid[:0]
+            above = grid[-1] + grow if (edge & (path == len(grid) - 1)).any() else grid[:0]
+            if not len(below) and not len(above):
+                break
+            S_new, n_new = grid_scores(np.r_[below, above], False)
+            grid = np.r_[below, grid, above]
+            S = np.c_[S_new[:, : len(below)], S, S_new[:, len(below) :]]
+            n = np.c_[n_new[:, : len(below)], n, n_new[:, len(below) :]]
+            path = _best_path(S, STEP_DEG)
         values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
         score, samples = S[rows, path], n[rows, path]
         finite = np.isfinite(score)

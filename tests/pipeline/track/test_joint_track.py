@@ -90,6 +90,24 @@ def test_the_hinge_and_the_angles_come_from_the_texture() -> None:
     assert here.max() < 0.004 and np.all(here[20:] < there[20:])
 
 
+def test_a_turn_the_flow_under_reads_is_followed_past_the_fits_range() -> None:
+    """The flow's joint saw half of the 50 deg turn: the angle grid, its range and 15 deg
+    more, ends at 40 deg; the path meets that edge, the grid grows and the angles come out
+    whole."""
+    s = _scene(3)
+    F = len(s["angles"])
+    seed = 0.5 * s["angles"] + np.radians(s["rng"].normal(0, 2, F))
+    fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
+    out = track_on_joint(
+        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
+        s["tex"], K, s["hands"], 0.124, s["hinge"],
+    )  # fmt: skip
+    assert out is not None and out.joint.values_source == "texture"
+    assert np.degrees(out.joint.values.max()) > np.degrees(seed.max()) + 15.0  # past the grid
+    err = np.degrees(np.abs(out.joint.values - s["angles"]))
+    assert np.median(err) < 0.5 and err.max() < 2.0, err.round(2)
+
+
 def test_frames_marked_bad_are_no_evidence() -> None:
     """Frames 18-25 show the lever 25 deg off (a bad stretch of video); marked bad, their
     angles come from their neighbours."""
