@@ -129,8 +129,8 @@ def carry_losses(
     median. So the frames next to a loss whose error is over ``MISFIT`` times the median
     (``error_px``) join it, with those over which it rose to that, frame over frame (the
     full-size toy's drift began 5 frames before its error crossed the line), at most
-    ``MAX_TRIM`` each side.
-    They are carried with the loss when it is carried (and left as they were when it is not).
+    ``MAX_TRIM`` each side. They are carried with the loss when it is carried (and left as
+    they were when it is not).
 
     Args:
         T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).

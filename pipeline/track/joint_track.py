@@ -308,7 +308,7 @@ def track_on_joint(
             # The best few, and the priors: the score peaks sharply at the hinge (1.6 cm off
             # put a full-size faucet handle turned 57 deg on the wrong pixels; 1 cm off halves
             # it). With nodes 3 cm apart, two of five faucet scans missed the hinge by 3.6 and
-            # 14.5 cm; at 1 cm apart none did (the true hinge, scored, had won on both).
+            # 11.6 cm; at 1 cm apart none did (the true hinge, scored, had won on both).
             starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
             value = {i: t for t, i in ranked}
             found = [
@@ -339,12 +339,8 @@ def track_on_joint(
                 usable = view(f, bgr)
                 s, k = scores(f, bgr, usable, origin, angles)
                 poses = np.stack([fitted[f], own[f]])
-                return (
-                    f,
-                    s,
-                    k,
-                    (pose_scores(bgr, usable, poses, tex, K, min_samples) if first else None),
-                )
+                fit = pose_scores(bgr, usable, poses, tex, K, min_samples) if first else None
+                return f, s, k, fit
 
             posed_frames = ((f, bgr) for f, bgr in islice(enumerate(frames()), F) if ok[f])
             for f, s, k, fit in ordered_map(pool, scored, posed_frames):
