@@ -600,6 +600,7 @@ def run_track(
         )
 
     # 3. Articulation: a child moving on its parent gets a joint and follows it exactly.
+    T_free = T_cam.copy()  # before: what the confidence compares measurements with
     joints: list[tuple[PartModel, PartModel, Joint]] = []
     on_joint: dict[int, JointTrack] = {}  # children tracked along their joint by texture
     rides: dict[int, int] = {}  # children fixed to their parent -> the parent
@@ -645,7 +646,9 @@ def run_track(
     valid = np.zeros((F, len(scene.parts)), bool)
     low: list[dict[str, object]] = []
     for p, s in zip(scene.parts, smoothed, strict=True):
-        ref = unsettle[p.index] @ T_cam[:, p.index]
+        # Nor with the joint's correction: a drawer's raw poses sat 4 mm off the slide its
+        # track follows, at 1.6 px, and half its frames, all right, read low.
+        ref = unsettle[p.index] @ T_free[:, p.index]
         final = SmoothedTrack(
             T=T_cam[:, p.index], valid=s.valid & ~carried[:, p.index], outlier=s.outlier,
             rot_dev_deg=_rot_dev(raw.T_cam_part[:, p.index], ref, raw.measured[:, p.index]),

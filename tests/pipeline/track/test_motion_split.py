@@ -75,6 +75,9 @@ def test_the_drawer_is_carved_off_its_cabinet_by_the_demo_motion_and_tracked(
     assert abs(np.linalg.norm(move) / np.linalg.norm(move_gt) - 1.0) < 0.15
     assert np.linalg.norm(T[-1, cab, :3, 3] - T[0, cab, :3, 3]) < 0.01
     assert tr["valid"][:, mov].mean() > 0.95
+    # Its track is right, and reads so: its measurements are compared with their own
+    # smoothing, not with the slide its track follows (4 mm off it, half its frames read low).
+    assert (tr["confidence"][:, mov] >= drawer.load().track.min_confidence).mean() > 2 / 3
 
     events = json.loads((drawer.track_dir / "events.json").read_text())
     (joint,) = events["joints"]
