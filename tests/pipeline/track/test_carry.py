@@ -180,6 +180,22 @@ def test_a_lifted_part_keeps_its_depth_on_the_plane_of_its_pick_and_drop() -> No
     assert np.allclose(_uv(plane)[LOST:FOUND], _uv(lerp)[LOST:FOUND])  # the same image path
 
 
+def _drifting_into_the_loss(
+    truth: np.ndarray, lost: int, drifted: int, px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validity, true image path and measured track of a part lost from ``lost`` to FOUND,
+    whose last ``drifted`` poses before the loss drift ``px`` more each frame (the gap filled
+    linearly from the last of them)."""
+    valid = np.ones(F, bool)
+    valid[lost:FOUND] = False
+    uv = _uv(truth)
+    seen_uv = uv.copy()
+    seen_uv[lost - drifted : lost] += np.outer(np.arange(1, drifted + 1), [px, 0.0])
+    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
+    seen_uv[lost:FOUND] = (1 - s[:, None]) * seen_uv[lost - 1] + s[:, None] * uv[FOUND]
+    return valid, uv, _poses(seen_uv)
+
+
 def test_the_drifting_poses_before_a_loss_into_the_hand_are_carried_with_it() -> None:
     """The part goes into the hand: its last four poses before the loss drift 8-32 px off as
     the patch it is measured on shrinks, their reprojection error rising to 3x the median.
@@ -187,14 +203,7 @@ def test_the_drifting_poses_before_a_loss_into_the_hand_are_carried_with_it() ->
     and the carry (from the drifted pose, which does not move with the palm) is not made."""
     truth, _, kp = _pick_and_place(np.random.default_rng(4))
     lost, drifted = PICK + 5, 4
-    valid = np.ones(F, bool)
-    valid[lost:FOUND] = False
-    uv = _uv(truth)
-    seen_uv = uv.copy()
-    seen_uv[lost - drifted : lost] += np.outer(np.arange(1, drifted + 1), [8.0, 0.0])
-    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
-    seen_uv[lost:FOUND] = (1 - s[:, None]) * seen_uv[lost - 1] + s[:, None] * uv[FOUND]
-    measured = _poses(seen_uv)
+    valid, uv, measured = _drifting_into_the_loss(truth, lost, drifted, 8.0)
     error_px = np.full(F, 0.4)
     error_px[lost - drifted : lost] = np.linspace(0.9, 1.3, drifted)
     before, spans_before = carry_losses(measured, valid, SIZE, kp, K)
@@ -235,14 +244,7 @@ def test_a_drift_is_carried_from_where_its_error_began_to_rise() -> None:
     from the median, and only the last four are over twice it. All eight join the loss."""
     truth, _, kp = _pick_and_place(np.random.default_rng(7))
     lost, drifted = PICK + 10, 8
-    valid = np.ones(F, bool)
-    valid[lost:FOUND] = False
-    uv = _uv(truth)
-    seen_uv = uv.copy()
-    seen_uv[lost - drifted : lost] += np.outer(np.arange(1, drifted + 1), [6.0, 0.0])
-    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
-    seen_uv[lost:FOUND] = (1 - s[:, None]) * seen_uv[lost - 1] + s[:, None] * uv[FOUND]
-    measured = _poses(seen_uv)
+    valid, uv, measured = _drifting_into_the_loss(truth, lost, drifted, 6.0)
     error_px = 0.4 + np.random.default_rng(8).uniform(-0.02, 0.02, F)
     error_px[lost - drifted : lost] = np.linspace(0.5, 1.2, drifted)
     out, spans = carry_losses(measured, valid, SIZE, kp, K, error_px=error_px)
