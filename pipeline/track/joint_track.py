@@ -338,9 +338,10 @@ def track_on_joint(
                 f, bgr = item
                 usable = view(f, bgr)
                 s, k = scores(f, bgr, usable, origin, angles)
+                if not first:
+                    return f, s, k, None
                 poses = np.stack([fitted[f], own[f]])
-                fit = pose_scores(bgr, usable, poses, tex, K, min_samples) if first else None
-                return f, s, k, fit
+                return f, s, k, pose_scores(bgr, usable, poses, tex, K, min_samples)
 
             posed_frames = ((f, bgr) for f, bgr in islice(enumerate(frames()), F) if ok[f])
             for f, s, k, fit in ordered_map(pool, scored, posed_frames):
@@ -357,9 +358,9 @@ def track_on_joint(
         # A path that reaches the grid's edge may go on past it: the flow's joint had seen 27
         # deg of one small faucet's 57 deg turn. The grid grows on that side and the path is
         # found again.
+        grow = np.arange(1, round(GROW_DEG / STEP_DEG) + 1) * step
         for _ in range(GROW_TIMES):
             edge = np.isfinite(S[rows, path])
-            grow = np.arange(1, round(GROW_DEG / STEP_DEG) + 1) * step
             below = grid[0] - grow[::-1] if (edge & (path == 0)).any() else grid[:0]
             above = grid[-1] + grow if (edge & (path == len(grid) - 1)).any() else grid[:0]
             if not len(below) and not len(above):
