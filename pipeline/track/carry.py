@@ -36,7 +36,8 @@ MOVED_DEG = 5.0  # a loss the part crosses with less rotation and ...
 MOVED_FRAC = 0.1  # ... less travel (share of its size) than this was no carry
 PAUSE_FRAMES = 2.0  # px of displacement misfit one px/frame of palm speed at pick or drop costs
 MISS_SHARE = 0.25  # the palm's displacement may miss the part's by this share of it (+5 px) ...
-PAUSE_SHARE = 0.05  # ... and the palm may move this share of it a frame at the pick and the drop
+PAUSE_SHARE = 0.05  # ... and the palm may move this share of it a frame at the pick and the drop,
+PAUSE_PEAK = 0.35  # ... and this share of its top speed between them
 WITH_PALM = 0.4  # a part moves with the palm when their image velocities differ by under this share
 SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
 MISFIT = 2.0  # a measurement next to a loss with over this times the part's median error ...
@@ -237,8 +238,9 @@ def _carry_one(
     ``last`` and ``nxt`` are the frames the part is seen in either side of the loss. The
     hand picks the part up at frame ``g`` and puts it down at ``r``: of the pairs that pass
     both gates, the one whose palm displacement in the image best matches the part's, at
-    frames the palm is slow (a hand pauses to close and to open; an end where the part is
-    seen moving with the palm needs no pause: the part is in the hand there).
+    frames the palm is slow, both against the part's travel and against the palm's top speed
+    between them (a hand pauses to close and to open; an end where the part is seen moving
+    with the palm needs no pause: the part is in the hand there).
 
     In between, the part's image moves as the palm's does, scaled: a palm nearer the camera
     than the part moves further in the image, and a hand turning as it carries moves a part
@@ -273,16 +275,21 @@ def _carry_one(
     scale = np.clip((D @ d) / np.maximum((D * D).sum(axis=2), 1e-9), 1 / MAX_SCALE, MAX_SCALE)
     miss = np.linalg.norm(scale[..., None] * D - d, axis=2)  # [g, r]
     travel = float(np.linalg.norm(d))
+    # A pause is slow against the carry it starts or ends, too: on a long carry, 5% of the
+    # travel let a pick pass where the palm moved at its top speed (a full-size toy's, 18
+    # frames late, where a free scale matched the rest of the palm's path to the part's).
+    peak = np.maximum.accumulate(np.triu(np.broadcast_to(speed, (n, n))), axis=1)  # [g, r]
+    pause_gate = np.minimum(PAUSE_SHARE * travel, PAUSE_PEAK * peak)
     cost = miss + PAUSE_FRAMES * (pause_g[:, None] + pause_r[None, :])
     cost[np.tril_indices(n)] = np.inf  # g < r
     # The best pair among those that pass both gates (else the best pair, which fails them).
     fits = (miss <= MISS_SHARE * travel + 5.0) & (
-        np.maximum(pause_g[:, None], pause_r[None, :]) <= PAUSE_SHARE * travel
+        np.maximum(pause_g[:, None], pause_r[None, :]) <= pause_gate
     )
     if np.isfinite(cost[fits]).any():
         cost = np.where(fits, cost, np.inf)
     g, r = (int(i) for i in np.unravel_index(int(np.argmin(cost)), cost.shape))
-    if miss[g, r] > MISS_SHARE * travel + 5.0 or max(pause_g[g], pause_r[r]) > PAUSE_SHARE * travel:
+    if miss[g, r] > MISS_SHARE * travel + 5.0 or max(pause_g[g], pause_r[r]) > pause_gate[g, r]:
         return None
     path = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
     u = np.clip((path - path[g]) / max(path[r] - path[g], 1e-9), 0.0, 1.0)  # carry progress

@@ -251,3 +251,28 @@ def test_a_drift_is_carried_from_where_its_error_began_to_rise() -> None:
     assert spans == [CarrySpan(part=0, hand=0, start=lost - drifted, stop=FOUND)]
     err = np.linalg.norm(_uv(out) - uv, axis=1)[lost - drifted : FOUND]
     assert err.max() < 4.0, err.max()
+
+
+def test_a_pick_is_where_the_palm_pauses_not_where_it_moves_at_its_carrying_speed() -> None:
+    """A long, slow carry, its palm rising 20 px as it lifts while the part's image moves
+    straight across: the palm's path from its pause misses the part's by the rise, while
+    from mid-carry, scaled up, it matches it. The palm there moves at its top speed, well
+    under 5% of the travel a frame: no pause, so no pick (it was one, 10 frames late)."""
+    lost, found, pick = 10, 50, 18
+    t = np.arange(F)
+    uv = np.array([250.0, 300.0]) + np.clip((t - pick) / (F - pick), 0, 1)[:, None] * [210.0, 0.0]
+    rise = np.clip((t - pick) / 8, 0, 1)[:, None] * [0.0, -20.0]
+    palm = uv[pick] + 1.43 * (uv - uv[pick]) + rise + OFFSET
+    approach = _ease((t - 2) / (pick - 6))[:pick, None]
+    palm[:pick] = (1 - approach) * np.array([120.0, 150.0]) + approach * (uv[pick] + OFFSET)
+    tips = np.where((t < pick)[:, None], palm - OFFSET, uv)
+    valid = np.ones(F, bool)
+    valid[lost:found] = False
+    w = ((np.arange(lost, found) - (lost - 1)) / (found - lost + 1))[:, None]
+    fill = _poses(uv)
+    fill[lost:found] = _poses((1 - w) * uv[lost - 1] + w * uv[found])
+    out, spans = carry_losses(fill, valid, SIZE, _hand(palm, tips, np.random.default_rng(9)), K)
+    assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=found)]
+    moved = np.linalg.norm(_uv(out) - uv[lost - 1], axis=1)
+    assert abs(int(np.flatnonzero(moved > 1.0)[0]) - pick) <= 1
+    assert np.linalg.norm(_uv(out) - uv, axis=1)[lost:found].max() < 12.0  # the rise's, at most
