@@ -131,7 +131,9 @@ def carry_losses(
     (``error_px``) join it, with those over which it rose to that, frame over frame (the
     full-size toy's drift began 5 frames before its error crossed the line), at most
     ``MAX_TRIM`` each side. They are carried with the loss when it is carried (and left as
-    they were when it is not).
+    they were when it is not). Two losses with only such frames between are carried as one
+    when they can be: a re-find in the hand on points that slid with the fingers (a toy's,
+    nine frames 9-27 deg off) is no measurement to carry from.
 
     Args:
         T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).
@@ -156,7 +158,11 @@ def carry_losses(
     seen = np.all(np.isfinite(kp2d), axis=(2, 3))  # (F, H)
     misfit = _misfits(valid, error_px)
     floor = 0  # one past the frame after the last span carried: spans never share a frame
-    for loss in true_runs(~valid):
+
+    def carried(loss: tuple[int, int]) -> bool:
+        nonlocal floor
+        if loss[0] < floor:
+            return False
         wide = _widen(*loss, valid, misfit)
         for a, b in dict.fromkeys([(max(wide[0], floor), wide[1]), loss]):  # widened first
             carry = _carry_loss(out, a, b, size, seen, kp2d, K, up)
@@ -164,8 +170,27 @@ def carry_losses(
                 out[a:b] = carry[1]
                 spans.append(CarrySpan(part, carry[0], a, b))
                 floor = b + 1
-                break
+                return True
+        return False
+
+    for group in _bridged(true_runs(~valid), misfit):
+        # Losses only misfits apart are one loss (a re-find in the hand that slid off), else
+        # each on its own.
+        if len(group) == 1 or not carried((group[0][0], group[-1][1])):
+            for loss in group:
+                carried(loss)
     return out, spans
+
+
+def _bridged(losses: list[tuple[int, int]], misfit: B) -> list[list[tuple[int, int]]]:
+    """``losses`` in groups of those with only misfit frames (at most ``MAX_TRIM``) between."""
+    groups: list[list[tuple[int, int]]] = []
+    for a, b in losses:
+        if groups and a - groups[-1][-1][1] <= MAX_TRIM and misfit[groups[-1][-1][1] : a].all():
+            groups[-1].append((a, b))
+        else:
+            groups.append([(a, b)])
+    return groups
 
 
 def _carry_loss(

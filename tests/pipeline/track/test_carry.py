@@ -276,3 +276,28 @@ def test_a_pick_is_where_the_palm_pauses_not_where_it_moves_at_its_carrying_spee
     moved = np.linalg.norm(_uv(out) - uv[lost - 1], axis=1)
     assert abs(int(np.flatnonzero(moved > 1.0)[0]) - pick) <= 1
     assert np.linalg.norm(_uv(out) - uv, axis=1)[lost:found].max() < 12.0  # the rise's, at most
+
+
+def test_two_losses_a_misfit_re_find_apart_are_carried_as_one() -> None:
+    """Mid-carry, the part is found again for six frames on points that slid with the
+    fingers: 5-30 px off, at three times the median error. The losses either side of them
+    are one loss; carried whole, the re-find's frames follow the palm too."""
+    truth, _, kp = _pick_and_place(np.random.default_rng(10))
+    uv = _uv(truth)
+    refind = np.arange(PICK + 5, PICK + 11)
+    valid = _valid()
+    valid[refind] = True
+    seen_uv = uv.copy()
+    seen_uv[refind] += np.outer(np.linspace(5.0, 30.0, len(refind)), [1.0, 0.0])
+    for a, b in ((LOST, refind[0]), (refind[-1] + 1, FOUND)):  # each loss filled linearly
+        s = (np.arange(a, b) - (a - 1)) / (b - a + 1)
+        seen_uv[a:b] = (1 - s[:, None]) * seen_uv[a - 1] + s[:, None] * seen_uv[b]
+    error_px = np.full(F, 0.4)
+    error_px[refind] = 1.2
+    out, spans = carry_losses(_poses(seen_uv), valid, SIZE, kp, K, error_px=error_px)
+    assert spans == [CarrySpan(part=0, hand=0, start=LOST, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - uv, axis=1)[LOST:FOUND]
+    assert err.max() < 4.0, err.max()
+    # Without the errors, the re-find is a measurement: each loss is carried on its own.
+    _, apart = carry_losses(_poses(seen_uv), valid, SIZE, kp, K)
+    assert all(s.stop <= refind[0] or s.start > refind[-1] for s in apart)
