@@ -54,6 +54,10 @@ STEP_DEG = 1.5
 GROW_DEG = 30.0  # a path at the angle grid's edge grows it this far on that side ...
 GROW_TIMES = 3  # ... at most this many times
 TURN_COST = 0.02  # score per degree of turn between frames (0.01 let a leaving hand pull a handle 20 deg back)
+SEEN_QUANTILE = (
+    75  # a frame showing the child on fewer samples than this percentile of the frames' ...
+)
+SEEN_POWER = 2.0  # ... weighs in the final path by their share, to this power
 SMOOTH_FRAMES = 9  # window of the quadratic filter over the angles the path picked
 
 
@@ -143,6 +147,23 @@ def _best_path(S: F64, step_deg: float) -> npt.NDArray[np.int64]:
     for f in range(F - 1, 0, -1):
         path[f - 1] = back[f, path[f]]
     return path
+
+
+def _seen_weights(S: F64, n: npt.NDArray[np.int64]) -> F64:
+    """``(F,)`` how much each frame's scores weigh against the cost of turning, by how much of
+    the child it shows (the median samples over its angles, against the frames' SEEN_QUANTILE).
+
+    The weight is per frame, not per angle: a weight per angle favours the angles that swing
+    the child out from under the hand.
+    """
+    counts = np.where(np.isfinite(S), n, np.nan)
+    seen = np.isfinite(counts).any(axis=1)
+    if not seen.any():
+        return np.ones(len(S))
+    shown = np.zeros(len(S))
+    shown[seen] = np.nanmedian(counts[seen], axis=1)
+    ref = float(np.percentile(shown[seen], SEEN_QUANTILE))
+    return np.minimum(1.0, shown / max(ref, 1.0)) ** SEEN_POWER
 
 
 def _subgrid(S: F64, path: npt.NDArray[np.int64]) -> F64:
@@ -370,6 +391,13 @@ def track_on_joint(
             S = np.c_[S_new[:, : len(below)], S, S_new[:, len(below) :]]
             n = np.c_[n_new[:, : len(below)], n, n_new[:, len(below) :]]
             path = _best_path(S, STEP_DEG)
+        # The grid grows on the path of the unweighted scores: weighed down under the hand,
+        # the turn stops short of the grid's edge (one small faucet's at 43.5 of 57 deg). On
+        # the grid, frames that show little of the child then follow their neighbours more:
+        # the few samples beside a hand holding the handle at the end of its turn matched an
+        # angle 13 deg back best for 30 frames. The full-size faucets' handles went 6.2 -> 2.6
+        # and 4.0 -> 2.8 deg p95.
+        path = _best_path(S * _seen_weights(S, n)[:, None], STEP_DEG)
         values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
         score, samples = S[rows, path], n[rows, path]
         finite = np.isfinite(score)

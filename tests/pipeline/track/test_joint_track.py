@@ -190,3 +190,35 @@ def test_the_flows_joint_stands_when_the_texture_cannot_beat_it() -> None:
     np.testing.assert_allclose(out.joint.values, s["angles"])
     assert out.seen.mean() > 0.9
     assert track_on_joint(lambda: s["frames"], *args, 0.124) is None
+
+
+def test_frames_that_show_little_of_the_child_follow_their_neighbours() -> None:
+    """Turned, the lever is held still at 50 deg; in frames 38-45 a hand over the hinge hides
+    all but its far sixth at every angle, and what is left shows it 13 deg back (as the few
+    samples beside a hand holding a faucet's handle matched an angle 13 deg back best). The
+    well-seen frames either side outweigh those slivers: the angles hold."""
+    s = _scene(4)
+    F = len(s["angles"])
+    wrong = s["angles"] - np.radians(13.0)
+    T_wrong = s["T_cam_parent"] @ s["joint"].motion(wrong) @ s["T_pc_scan"]
+    frames, hands = list(s["frames"]), s["hands"].copy()
+    centre = (K @ s["T_cam_parent"][0, :3, 3])[:2] / 0.5  # the hinge's pixel
+    ring = np.linspace(0, 2 * np.pi, 21, endpoint=False)
+    for f in range(38, 46):
+        img = np.clip(s["rng"].normal([90, 110, 120], 10, (480, 640, 3)), 0, 255).astype(np.uint8)
+        P = s["tex"].vertices @ T_wrong[f, :3, :3].T + T_wrong[f, :3, 3]
+        uv = np.round((P @ K.T)[:, :2] / P[:, 2:3]).astype(int)
+        img[uv[:, 1], uv[:, 0]] = s["tex"].colours[:, ::-1].astype(np.uint8)
+        cv2.circle(img, tuple(int(v) for v in centre), 92, SKIN_BGR, -1)
+        frames[f] = img
+        hands[f, 0] = centre + 92 * np.c_[np.cos(ring), np.sin(ring)]
+    seed = s["angles"] + np.radians(s["rng"].normal(0, 2, F))
+    fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
+    out = track_on_joint(
+        lambda: frames, s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"], s["tex"],
+        K, hands, 0.124, s["hinge"],
+    )  # fmt: skip
+    assert out is not None and out.joint.values_source == "texture"
+    off = np.degrees(np.abs(out.joint.values - s["angles"]))
+    assert off[38:46].max() < 2.0, off[36:48].round(2)
+    assert np.median(off) < 0.5
