@@ -50,8 +50,6 @@ from .rest import SINK_MAX_M, depth_under_table, hull_points, level_at_rest, set
 from .smooth import (
     SmoothedTrack,
     confidence,
-    frames_to_nearest,
-    gap_confidence,
     low_confidence_segments,
     smooth_track,
 )
@@ -238,16 +236,6 @@ def _contact(parent: PartModel, child: PartModel, T_pc_scan: F64, texture: Textu
     d, _ = KDTree(other.vertices).query(pts)
     near = d <= np.quantile(d, CONTACT_SHARE)
     return pts[near].mean(axis=0)
-
-
-def _joint_confidence(along: JointTrack) -> tuple[npt.NDArray[np.float32], B]:
-    """Confidence and validity of a child tracked along its joint: its texture score's share of
-    the median where the verdict is clear, decaying from 0.4 away from such frames (as a gap)."""
-    seen = along.seen
-    ref = float(np.nanmedian(along.score[seen])) if seen.any() else 1.0
-    share = np.clip(np.nan_to_num(along.score, nan=0.0) / max(ref, 1e-6), 0.0, 1.0)
-    conf = np.where(seen, share, gap_confidence(frames_to_nearest(seen)))
-    return conf.astype(np.float32), seen.copy()
 
 
 def _settle(
@@ -675,7 +663,8 @@ def run_track(
         )
         valid[:, p.index] = final.valid | pinned
         if p.index in on_joint:
-            conf[:, p.index], valid[:, p.index] = _joint_confidence(on_joint[p.index])
+            along = on_joint[p.index]
+            conf[:, p.index], valid[:, p.index] = along.confidence(), along.seen
             if bad.get(p.index) is not None:
                 valid[:, p.index] &= ~bad[p.index]
     for c, par in rides.items():  # posed wherever, and as surely as, the parent is

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from pipeline.track.appearance import Texture, pose_scores, texture_score, usable_pixels
 from pipeline.track.articulation import Joint
-from pipeline.track.joint_track import track_on_joint
+from pipeline.track.joint_track import JointTrack, track_on_joint
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 SKIN_BGR = (130, 160, 220)  # inside the tracker's skin range, like a hand
@@ -222,3 +222,22 @@ def test_frames_that_show_little_of_the_child_follow_their_neighbours() -> None:
     off = np.degrees(np.abs(out.joint.values - s["angles"]))
     assert off[38:46].max() < 2.0, off[36:48].round(2)
     assert np.median(off) < 0.5
+
+
+def test_a_frame_showing_little_of_the_child_is_less_sure() -> None:
+    """Equal scores, but frames 10-19 show a quarter of the child's usual samples: they read
+    half as sure; frames with no verdict decay from 0.4 with their distance from one."""
+    F = 40
+    joint = Joint("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(F), 0.0)
+    score, samples = np.full(F, 0.6), np.full(F, 400)
+    samples[10:20] = 100
+    seen = np.ones(F, bool)
+    seen[30:] = False
+    score[30:] = np.nan
+    conf = JointTrack(joint, score, samples, seen).confidence()
+    assert conf.dtype == np.float32 and np.allclose(conf[:10], 1.0)
+    assert np.allclose(conf[10:20], 0.5)
+    assert conf[30] < 0.4 and np.all(np.diff(conf[30:]) < 0)
+    # More samples than usual add nothing: the share is capped at 1.
+    samples[20:30] = 4000
+    assert np.allclose(JointTrack(joint, score, samples, seen).confidence()[20:30], 1.0)
