@@ -231,6 +231,21 @@ def box_axes(vertices: npt.ArrayLike, R_world_part: npt.ArrayLike) -> F64:
     return edges @ R  # world directions -> part frame (rows)
 
 
+def off_hints_deg(axis: npt.ArrayLike, axis_hints: npt.ArrayLike) -> float:
+    """Degrees between a joint axis and the nearest of ``axis_hints`` (either sense).
+
+    A fitted axis far from every hint turns or slides the child askew to its parent's edges
+    and to the table, as few real joints do: more often, rotations measured under the hand
+    tilted it (a small faucet's handle, 63 deg off the true axis, and tracked on it).
+    """
+    a = np.asarray(axis, np.float64)
+    h = np.asarray(axis_hints, np.float64).reshape(-1, 3)
+    if len(h) == 0:
+        return 0.0
+    cos = np.abs(h @ a) / (np.linalg.norm(h, axis=1) * np.linalg.norm(a))
+    return float(np.degrees(np.arccos(min(1.0, float(cos.max())))))
+
+
 def _snapped(
     joint: Joint,
     M: F64,

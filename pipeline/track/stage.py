@@ -30,7 +30,7 @@ from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._parallel import frame_pool, ordered_map
 from ._raw import RawTrack, raw_key, raw_pass
 from .appearance import Texture, drifted, hand_mask, load_texture, pose_scores, usable_pixels
-from .articulation import Joint, box_axes, constrain, fit_joint
+from .articulation import SNAP_DEG, Joint, box_axes, constrain, fit_joint, off_hints_deg
 from .camera import CameraEstimate, estimate_camera
 from .carry import carry_losses
 from .follow import TrackerSettings
@@ -609,6 +609,17 @@ def run_track(
             joint = along.joint
             on_joint[child.index] = along
         joints.append((parent, child, joint))
+        askew = (
+            off_hints_deg(joint.axis, hints) if joint.type != "fixed" and hints is not None else 0.0
+        )
+        if askew > SNAP_DEG:
+            messages.append(
+                f"'{child.name}' {'turns' if joint.type == 'revolute' else 'slides'} on "
+                f"'{parent.name}' {'about' if joint.type == 'revolute' else 'along'} an axis "
+                f"{askew:.0f} deg from the table's normal and the parent's edges, as few joints "
+                "do (the hand may have tilted its measured motion): check its track in the "
+                "app's Track tab"
+            )
         if child.index in pins:
             continue
         if joint.type == "fixed":

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.track.articulation import box_axes, constrain, fit_joint
+from pipeline.track.articulation import box_axes, constrain, fit_joint, off_hints_deg
 
 
 def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -232,3 +232,21 @@ def test_a_lid_opened_on_a_box_put_down_is_revolute_and_its_carry_drift_is_not()
     assert joint.type == "revolute"
     assert joint.range[1] > np.radians(30)
     assert fit_joint(*_carried_lid(opens=False)).type == "fixed"
+
+
+@settings(max_examples=30, deadline=None)
+@given(tilt=st.floats(0.0, 90.0), spin=st.floats(-180.0, 180.0), flip=st.booleans())
+def test_an_axis_is_as_far_off_the_hints_as_it_is_tilted(
+    tilt: float, spin: float, flip: bool
+) -> None:
+    """Hints: the table normal and two edges. An axis tilted ``tilt`` deg from the normal
+    towards an edge is that far from the normal and ``90 - tilt`` from the edge, in either
+    sense; turned about the normal too, it is no nearer the hints than the normal allows."""
+    hints = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]])  # any length
+    t = np.radians(tilt)
+    axis = np.array([np.sin(t), 0.0, np.cos(t)]) * (-1.0 if flip else 1.0)
+    assert abs(off_hints_deg(axis, hints) - min(tilt, 90.0 - tilt)) < 1e-6
+    s = np.radians(spin)
+    turned = np.array([np.sin(t) * np.cos(s), np.sin(t) * np.sin(s), np.cos(t)])
+    assert off_hints_deg(turned, hints) <= tilt + 1e-6
+    assert off_hints_deg(axis, np.zeros((0, 3))) == 0.0
