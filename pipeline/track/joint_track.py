@@ -54,10 +54,8 @@ STEP_DEG = 1.5
 GROW_DEG = 30.0  # a path at the angle grid's edge grows it this far on that side ...
 GROW_TIMES = 3  # ... at most this many times
 TURN_COST = 0.02  # score per degree of turn between frames (0.01 let a leaving hand pull a handle 20 deg back)
-SEEN_QUANTILE = (
-    75  # a frame showing the child on fewer samples than this percentile of the frames' ...
-)
-SEEN_POWER = 2.0  # ... weighs in the final path by their share, to this power
+SEEN_QUANTILE = 75  # a frame showing the child on fewer samples than this percentile ...
+SEEN_POWER = 2.0  # ... weighs in the final path by their share of it, to this power
 SMOOTH_FRAMES = 9  # window of the quadratic filter over the angles the path picked
 
 
@@ -86,8 +84,8 @@ class JointTrack:
 
         A frame that shows little of the child is less sure: a full-size faucet's handle ran
         13 deg off for 30 frames on the sliver a holding hand left, at 0.8 of its median
-        score; 41 of those 42 frames read low now, against 1 (right frames reading low went
-        from 1-4% to 1-11% on seven scans).
+        score; of its frames over 3 deg off, 80% read low now, against 6% (right frames
+        reading low went from 1-4% to 1-12% on seven scans).
         """
         seen = self.seen
         if not seen.any():
@@ -415,8 +413,8 @@ def track_on_joint(
         # the turn stops short of the grid's edge (one small faucet's at 43.5 of 57 deg). On
         # the grid, frames that show little of the child then follow their neighbours more:
         # the few samples beside a hand holding the handle at the end of its turn matched an
-        # angle 13 deg back best for 30 frames. The full-size faucets' handles went 6.2 -> 2.6
-        # and 4.0 -> 2.8 deg p95.
+        # angle 13 deg back best for 30 frames. The full-size faucets' handles went 6.2 -> 2.7
+        # and 3.9 -> 3.2 deg p95 (that one 13.2 -> 12.6: not enough there).
         path = _best_path(S * _seen_weights(S, n)[:, None], STEP_DEG)
         values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
         score, samples = S[rows, path], n[rows, path]
