@@ -43,6 +43,7 @@ SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
 MISFIT = 2.0  # a measurement next to a loss with over this times the part's median error ...
 MAX_TRIM = 20  # ... joins the loss, up to this many frames each side
 RISE_STEP = 0.05  # ... with the frames its error rose over, by this share of the median a frame
+MAX_BRIDGE = 10  # two losses at most this many misfit frames apart are one
 MAX_SCALE = 2.0  # the part's image moves up to this many times the palm's, or this share of it
 
 
@@ -183,10 +184,16 @@ def carry_losses(
 
 
 def _bridged(losses: list[tuple[int, int]], misfit: B) -> list[list[tuple[int, int]]]:
-    """``losses`` in groups of those with only misfit frames (at most ``MAX_TRIM``) between."""
+    """``losses`` in groups of those with only misfit frames (at most ``MAX_BRIDGE``) between.
+
+    A longer re-find is more often right: the small toy's 14 frames between two losses, at
+    4-6 times the median error, were mostly within 3 deg, and carried across (a slerp where
+    the true turn leaves the geodesic by 9 deg) its p95 went from 5.3 to 8.9 deg. The 7 and 9
+    frames bridged on two other scans were 9-27 deg off.
+    """
     groups: list[list[tuple[int, int]]] = []
     for a, b in losses:
-        if groups and a - groups[-1][-1][1] <= MAX_TRIM and misfit[groups[-1][-1][1] : a].all():
+        if groups and a - groups[-1][-1][1] <= MAX_BRIDGE and misfit[groups[-1][-1][1] : a].all():
             groups[-1].append((a, b))
         else:
             groups.append([(a, b)])
