@@ -188,8 +188,9 @@ def _bridged(losses: list[tuple[int, int]], misfit: B) -> list[list[tuple[int, i
 
     A longer re-find is more often right: the small toy's 14 frames between two losses, at
     4-6 times the median error, were mostly within 3 deg, and carried across (a slerp where
-    the true turn leaves the geodesic by 9 deg) its p95 went from 5.3 to 8.9 deg. The 7 and 9
-    frames bridged on two other scans were 9-27 deg off.
+    the true turn leaves the geodesic by 9 deg) its p95 went from 5.3 to 8.9 deg. Bridged,
+    a finely cut toy's 9 frames, 9-27 deg off, went 22.3 -> 9.5 deg p95, and a full-size
+    toy's 7 went 5.6 -> 2.7.
     """
     groups: list[list[tuple[int, int]]] = []
     for a, b in losses:
