@@ -61,10 +61,16 @@ def _pick_and_place(
     )
     tips = np.where((np.arange(F) < PICK)[:, None], palm - OFFSET, uv)
     tips[DROP:] = uv[DROP] + palm[DROP:] - palm[DROP]
-    fill_uv = uv.copy()
-    s = (np.arange(LOST, FOUND) - (LOST - 1)) / (FOUND - LOST + 1)
-    fill_uv[LOST:FOUND] = (1 - s[:, None]) * uv[LOST - 1] + s[:, None] * uv[FOUND]
-    return _poses(uv), _poses(fill_uv), _hand(palm, tips, rng)
+    return _poses(uv), _poses(_lerp_fill(uv, LOST, FOUND)), _hand(palm, tips, rng)
+
+
+def _lerp_fill(x: np.ndarray, a: int, b: int) -> np.ndarray:
+    """``x`` with frames ``[a, b)`` filled linearly between ``x[a - 1]`` and ``x[b]``, as the
+    smoother's gap fill does."""
+    out = np.array(x, copy=True)
+    s = ((np.arange(a, b) - (a - 1)) / (b - a + 1))[:, None]
+    out[a:b] = (1 - s) * x[a - 1] + s * x[b]
+    return out
 
 
 def _uv(T: np.ndarray) -> np.ndarray:
@@ -143,9 +149,8 @@ def test_a_part_lost_while_already_in_the_hand_is_carried_from_the_loss() -> Non
     valid = np.ones(F, bool)
     valid[lost:FOUND] = False
     fill = truth.copy()
-    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
     uv = _uv(truth)
-    fill[lost:FOUND] = _poses((1 - s[:, None]) * uv[lost - 1] + s[:, None] * uv[FOUND])
+    fill[lost:FOUND] = _poses(_lerp_fill(uv, lost, FOUND)[lost:FOUND])
     out, spans = carry_losses(fill, valid, SIZE, kp, K)
     assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=FOUND)]
     err = np.linalg.norm(_uv(out) - uv, axis=1)[lost:FOUND]
@@ -169,8 +174,7 @@ def test_a_lifted_part_keeps_its_depth_on_the_plane_of_its_pick_and_drop() -> No
     palm[DROP:] = uv[DROP] + OFFSET
     kp = _hand(palm, palm - OFFSET, np.random.default_rng(2))
     fill = truth.copy()
-    w = ((np.arange(LOST, FOUND) - (LOST - 1)) / (FOUND - LOST + 1))[:, None]
-    fill[LOST:FOUND, :3, 3] = (1 - w) * p[LOST - 1] + w * p[FOUND]
+    fill[LOST:FOUND, :3, 3] = _lerp_fill(p, LOST, FOUND)[LOST:FOUND]
     lerp, _ = carry_losses(fill, _valid(), SIZE, kp, K)
     plane, spans = carry_losses(fill, _valid(), SIZE, kp, K, up=up)
     assert len(spans) == 1
@@ -191,9 +195,7 @@ def _drifting_into_the_loss(
     uv = _uv(truth)
     seen_uv = uv.copy()
     seen_uv[lost - drifted : lost] += np.outer(np.arange(1, drifted + 1), [px, 0.0])
-    s = (np.arange(lost, FOUND) - (lost - 1)) / (FOUND - lost + 1)
-    seen_uv[lost:FOUND] = (1 - s[:, None]) * seen_uv[lost - 1] + s[:, None] * uv[FOUND]
-    return valid, uv, _poses(seen_uv)
+    return valid, uv, _poses(_lerp_fill(seen_uv, lost, FOUND))
 
 
 def test_the_drifting_poses_before_a_loss_into_the_hand_are_carried_with_it() -> None:
@@ -268,9 +270,8 @@ def test_a_pick_is_where_the_palm_pauses_not_where_it_moves_at_its_carrying_spee
     tips = np.where((t < pick)[:, None], palm - OFFSET, uv)
     valid = np.ones(F, bool)
     valid[lost:found] = False
-    w = ((np.arange(lost, found) - (lost - 1)) / (found - lost + 1))[:, None]
     fill = _poses(uv)
-    fill[lost:found] = _poses((1 - w) * uv[lost - 1] + w * uv[found])
+    fill[lost:found] = _poses(_lerp_fill(uv, lost, found)[lost:found])
     out, spans = carry_losses(fill, valid, SIZE, _hand(palm, tips, np.random.default_rng(9)), K)
     assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=found)]
     moved = np.linalg.norm(_uv(out) - uv[lost - 1], axis=1)
@@ -290,8 +291,7 @@ def test_two_losses_a_misfit_re_find_apart_are_carried_as_one() -> None:
     seen_uv = uv.copy()
     seen_uv[refind] += np.outer(np.linspace(5.0, 30.0, len(refind)), [1.0, 0.0])
     for a, b in ((LOST, refind[0]), (refind[-1] + 1, FOUND)):  # each loss filled linearly
-        s = (np.arange(a, b) - (a - 1)) / (b - a + 1)
-        seen_uv[a:b] = (1 - s[:, None]) * seen_uv[a - 1] + s[:, None] * seen_uv[b]
+        seen_uv = _lerp_fill(seen_uv, a, b)
     error_px = np.full(F, 0.4)
     error_px[refind] = 1.2
     out, spans = carry_losses(_poses(seen_uv), valid, SIZE, kp, K, error_px=error_px)
