@@ -64,6 +64,9 @@ STATIC_FRAC = 0.03
 JOINT_FIT_FRAC = 0.08  # a joint whose misfit is under this fraction of the child's size drives it
 DOUBTFUL_SHARE = 0.25  # a part under the confidence threshold in more frames than this is warned of
 CARRIED_CONFIDENCE = 0.45  # posed from the carrying hand: over a gap fill, under the default cut
+# At most this where a child is posed off its scan configuration on an axis askew from every
+# hint (SNAP_DEG): a small faucet's handle ran 26 deg median off once turned, at 0.6.
+ASKEW_CONFIDENCE = 0.3
 CONTACT_SHARE = 0.05  # the child's vertices nearest its parent, where a hinge likely is
 
 
@@ -592,6 +595,7 @@ def run_track(
     joints: list[tuple[PartModel, PartModel, Joint]] = []
     on_joint: dict[int, JointTrack] = {}  # children tracked along their joint by texture
     rides: dict[int, int] = {}  # children fixed to their parent -> the parent
+    askew: dict[int, B] = {}  # children posed on an askew axis -> the frames it decides
     for child in scene.parts:
         if child.parent is None:
             continue
@@ -609,14 +613,14 @@ def run_track(
             joint = along.joint
             on_joint[child.index] = along
         joints.append((parent, child, joint))
-        askew = (
+        off_deg = (
             off_hints_deg(joint.axis, hints) if joint.type != "fixed" and hints is not None else 0.0
         )
-        if askew > SNAP_DEG:
+        if off_deg > SNAP_DEG:
             messages.append(
                 f"'{child.name}' {'turns' if joint.type == 'revolute' else 'slides'} on "
                 f"'{parent.name}' {'about' if joint.type == 'revolute' else 'along'} an axis "
-                f"{askew:.0f} deg from the table's normal and the parent's edges, as few joints "
+                f"{off_deg:.0f} deg from the table's normal and the parent's edges, as few joints "
                 "do (the hand may have tilted its measured motion): check its track in the "
                 "app's Track tab"
             )
@@ -630,6 +634,8 @@ def run_track(
                 rides[child.index] = parent.index
         elif along is not None or joint.residual < JOINT_FIT_FRAC * child.size:
             T_cam[:, child.index] = constrain(T_cam[:, parent.index], joint, T_pc_scan)
+            if off_deg > SNAP_DEG:
+                askew[child.index] = joint.moved(child.size)
 
     riders = [(parent, child) for parent, child, j in joints if j.type == "fixed"]
     if riders:
@@ -678,6 +684,8 @@ def run_track(
             conf[:, p.index], valid[:, p.index] = along.confidence(), along.seen
             if bad.get(p.index) is not None:
                 valid[:, p.index] &= ~bad[p.index]
+    for c, decides in askew.items():
+        conf[decides, c] = np.minimum(conf[decides, c], ASKEW_CONFIDENCE)
     for c, par in rides.items():  # posed wherever, and as surely as, the parent is
         conf[:, c], valid[:, c], carried[:, c] = conf[:, par], valid[:, par], carried[:, par]
         if bad.get(c) is not None:

@@ -9,7 +9,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.track.articulation import box_axes, constrain, fit_joint, off_hints_deg
+from pipeline.track.articulation import (
+    MOVED_DEG,
+    MOVED_FRAC,
+    SNAP_DEG,
+    Joint,
+    box_axes,
+    constrain,
+    fit_joint,
+    off_hints_deg,
+)
 
 
 def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -250,3 +259,38 @@ def test_an_axis_is_as_far_off_the_hints_as_it_is_tilted(
     turned = np.array([np.sin(t) * np.cos(s), np.sin(t) * np.sin(s), np.cos(t)])
     assert off_hints_deg(turned, hints) <= tilt + 1e-6
     assert off_hints_deg(axis, np.zeros((0, 3))) == 0.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    kind=st.sampled_from(["revolute", "prismatic"]),
+    seed=st.integers(0, 10_000),
+    size=st.floats(0.05, 0.5),
+)
+def test_poses_an_askew_axis_moves_past_the_targets_are_the_moved_ones(
+    kind: str, seed: int, size: float
+) -> None:
+    """An axis SNAP_DEG off the true one moves the child by at most 2 deg (2% of its size)
+    on frames ``moved`` leaves out, and by more on the others past twice the threshold."""
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    tilt_about = np.cross(axis, rng.normal(size=3))
+    tilt_about /= np.linalg.norm(tilt_about)
+    askew = Rotation.from_rotvec(np.radians(SNAP_DEG) * tilt_about).apply(axis)
+    reach = np.radians(60.0) if kind == "revolute" else 0.3 * size
+    values = rng.uniform(-reach, reach, 200)
+    true = Joint(kind, axis, np.zeros(3), values, 0.0)  # type: ignore[arg-type]
+    off = Joint(kind, askew, np.zeros(3), values, 0.0)  # type: ignore[arg-type]
+    A, B = true.motion(values), off.motion(values)
+    if kind == "revolute":
+        R = np.einsum("nji,njk->nik", A[:, :3, :3], B[:, :3, :3])
+        moved_by = np.degrees(Rotation.from_matrix(R).magnitude())
+        target, far = 2.0, np.abs(values) > 2 * np.radians(MOVED_DEG)
+    else:
+        moved_by = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1) / size * 100
+        target, far = 2.0, np.abs(values) > 2 * MOVED_FRAC * size
+    moved = true.moved(size)
+    assert np.all(moved_by[~moved] <= target + 1e-9)
+    assert np.all(moved_by[far] > target)
+    assert not Joint("fixed", axis, np.zeros(3), values, 0.0).moved(size).any()
