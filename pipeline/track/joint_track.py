@@ -39,7 +39,9 @@ from .smooth import frames_to_nearest, gap_confidence, quadratic_filter
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
 
-MAX_VERTICES = 2000  # texture points a score uses (every k-th vertex)
+MAX_VERTICES = 2000  # texture points a score uses (every k-th vertex) ...
+RANK_VERTICES = 1000  # ... and the first ranking of the hinge grid, whose ...
+RANK_KEPT = 10  # ... best this many are scored again on MAX_VERTICES
 SEARCH_FRAMES = 6  # turned frames the hinge search runs on: the clearest of as many spans
 CHECK_FRAMES = 30  # frames (evenly spread) on which the hinge candidates are compared ...
 CHECK_STEP_DEG = 3.0  # ... over an angle grid this fine
@@ -98,8 +100,8 @@ class JointTrack:
         return conf.astype(np.float32)
 
 
-def _subsampled(texture: Texture) -> Texture:
-    step = max(1, len(texture.vertices) // MAX_VERTICES)
+def _subsampled(texture: Texture, most: int = MAX_VERTICES) -> Texture:
+    step = max(1, len(texture.vertices) // most)
     return Texture(texture.vertices[::step], texture.normals[::step], texture.colours[::step])
 
 
@@ -240,8 +242,9 @@ def track_on_joint(
     if joint.type != "revolute":
         return None
     F = len(T_cam_parent)
-    tex = _subsampled(texture)
+    tex, rank_tex = _subsampled(texture), _subsampled(texture, RANK_VERTICES)
     min_samples = max(20, round(MIN_SAMPLES * len(tex.vertices) / len(texture.vertices)))
+    rank_samples = max(20, round(MIN_SAMPLES * len(rank_tex.vertices) / len(texture.vertices)))
     c = T_parent_child_scan[:3, 3]
     e1, e2 = _basis(joint.axis)
     seed = joint.values
@@ -258,9 +261,16 @@ def track_on_joint(
             return usable_pixels(bgr, hand)
 
         def scores(
-            f: int, bgr: npt.NDArray[np.uint8], usable: B, origin: F64, angles: F64
+            f: int,
+            bgr: npt.NDArray[np.uint8],
+            usable: B,
+            origin: F64,
+            angles: F64,
+            few: bool = False,
         ) -> tuple[F64, npt.NDArray[np.int64]]:
             T = _poses(T_cam_parent[f], joint, origin, angles, T_parent_child_scan)
+            if few:
+                return pose_scores(bgr, usable, T, rank_tex, K, rank_samples)
             return pose_scores(bgr, usable, T, tex, K, min_samples)
 
         def viewed(
@@ -303,10 +313,10 @@ def track_on_joint(
         # hand hides: under the hand the true pose shows a quarter of the child, and a
         # discount had a hinge 8-9 cm off win on two faucet scans, whose poses swing the
         # child out from under the hand onto pixels that match it worse.
-        def total(origin: F64) -> float:
+        def total(origin: F64, few: bool = False) -> float:
             def best(k: int) -> float:
                 _, f, bgr, usable = held[k]
-                s = scores(f, bgr, usable, origin, seed[f] + offsets)[0]
+                s = scores(f, bgr, usable, origin, seed[f] + offsets, few)[0]
                 return float(np.nanmax(s)) if np.isfinite(s).any() else 0.0
 
             return sum(pool.map(best, sorted(held)))
@@ -343,13 +353,20 @@ def track_on_joint(
                 else []
             )
             hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
-            ranked = sorted(((total(q), i) for i, q in enumerate(hinges)), reverse=True)
+            # Ranked on half the texture points first, the best RANK_KEPT again on all of them:
+            # the joint track took 20-30% less time (back to back on one scan; 27% over nine
+            # faucet scans), with the same figures on eight (the ninth's hinge 2 mm further
+            # off, its p95 4.7 -> 4.5 deg). Ranked on a quarter of the points, two of the nine
+            # hinges came out 3-4 cm off; with the best 10 scored again, one of them 11 cm.
+            first = sorted(((total(q, True), i) for i, q in enumerate(hinges)), reverse=True)
+            ranked = sorted(((total(hinges[i]), i) for _, i in first[:RANK_KEPT]), reverse=True)
             # The best few, and the priors: the score peaks sharply at the hinge (1.6 cm off
             # put a full-size faucet handle turned 57 deg on the wrong pixels; 1 cm off halves
             # it). With nodes 3 cm apart, two of five faucet scans missed the hinge by 3.6 and
             # 11.6 cm; at 1 cm apart none did (the true hinge, scored, had won on both).
             starts = {i for _, i in ranked[:HINGE_STARTS]} | set(range(len(priors)))
-            value = {i: t for t, i in ranked}
+            scored = {i: t for t, i in ranked}
+            value = {i: scored[i] if i in scored else total(hinges[i]) for i in starts}
             found = [
                 _pattern_search(total, hinges[i], value[i], e1, e2, spacing / 2)[1] for i in starts
             ]
