@@ -178,9 +178,45 @@ def fit_joint(
     if axis_hints is not None:
         hints = np.asarray(axis_hints, dtype=np.float64)
         joint = _snapped(joint, M, rv, c, w, good, scale, hints, rays)
-    # Orient the axis so the demo's motion runs towards positive values.
+    return _finished(joint, M, c, w, rays)
+
+
+def revolute_about(
+    T_cam_parent: F64,
+    T_cam_child: F64,
+    T_parent_child_scan: F64,
+    axis: npt.ArrayLike,
+    weight: npt.ArrayLike | None = None,
+) -> Joint:
+    """The revolute joint about ``axis`` (parent frame) that best explains the tracks: its
+    hinge point and values as :func:`fit_joint` finds them for a fitted axis.
+
+    For a turn whose measured rotations came out tilted (see the module), an axis hint
+    gives the joint the texture can then follow (:mod:`.joint_track`).
+    """
+    M = _relative(T_cam_parent, T_cam_child, T_parent_child_scan)
+    w = (
+        np.ones(len(M))
+        if weight is None
+        else np.clip(np.asarray(weight, dtype=np.float64), 0, None)
+    )
+    if w.sum() <= 0:
+        w = np.ones(len(M))
+    unit = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    rv = Rotation.from_matrix(M[:, :3, :3]).as_rotvec()
+    c = T_parent_child_scan[:3, 3]
+    rays = np.einsum("fji,fj->fi", T_cam_parent[:, :3, :3], T_cam_child[:, :3, 3])
+    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-9)
+    joint = replace(_revolute(M, rv, c, w, unit), axis_source="hint")
+    return _finished(joint, M, c, w, rays)
+
+
+def _finished(joint: Joint, M: F64, c: F64, w: F64, rays: F64) -> Joint:
+    """``joint`` oriented so the demo's motion runs towards positive values, with its
+    residual: the child centroid's misfit across the camera's ``rays``."""
     if abs(joint.values.min()) > abs(joint.values.max()):
         joint = replace(joint, axis=-joint.axis, values=-joint.values)
+    moved = M[:, :3, :3] @ c + M[:, :3, 3]
     fitted = joint.motion(joint.values)
     gap = (fitted[:, :3, :3] @ c + fitted[:, :3, 3]) - moved
     gap -= np.sum(gap * rays, axis=1, keepdims=True) * rays

@@ -59,6 +59,7 @@ TURN_COST = 0.02  # score per degree of turn between frames (0.01 let a leaving 
 SEEN_QUANTILE = 75  # a frame showing the child on fewer samples than this percentile ...
 SEEN_POWER = 2.0  # ... weighs in the final path by their share of it, to this power
 SMOOTH_FRAMES = 9  # window of the quadratic filter over the angles the path picked
+MIN_TURN_DEG = 5.0  # a track turning less than this is no turn (see most_explaining)
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,11 @@ class JointTrack:
     samples: npt.NDArray[np.int64]
     seen: B
 
+    def explained(self) -> float:
+        """The score at the chosen angles averaged over all frames, 0 without a verdict: how
+        well the joint explains the video, to compare joints of one child by."""
+        return float(np.mean(np.nan_to_num(self.score, nan=0.0)))
+
     def confidence(self) -> npt.NDArray[np.float32]:
         """``(F,)`` in [0, 1]: the score's share of its median where the verdict is clear, times
         the square root of the samples' share of theirs (at most 1); decaying from 0.4 away
@@ -98,6 +104,22 @@ class JointTrack:
         shown = np.sqrt(np.clip(self.samples / max(usual, 1.0), 0.0, 1.0))
         conf = np.where(seen, share * shown, gap_confidence(frames_to_nearest(seen)))
         return conf.astype(np.float32)
+
+
+def most_explaining(tracks: Iterable[JointTrack | None]) -> JointTrack | None:
+    """Of one child's tracks on different joints, the one that explains the video best
+    (:meth:`JointTrack.explained`) among those that turn at least ``MIN_TURN_DEG``; the
+    first track when none does.
+
+    A track that does not turn holds a pose swung out from under the hand, which can
+    score well on the few pixels it shows (one about a box edge of a faucet's body did,
+    better than the true turn).
+    """
+    tracks = list(tracks)
+    turning = [
+        t for t in tracks if t is not None and np.ptp(t.joint.values) >= np.radians(MIN_TURN_DEG)
+    ]
+    return max(turning, key=JointTrack.explained) if turning else tracks[0] if tracks else None
 
 
 def _subsampled(texture: Texture, most: int = MAX_VERTICES) -> Texture:

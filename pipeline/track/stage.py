@@ -30,7 +30,15 @@ from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._parallel import frame_pool, ordered_map
 from ._raw import RawTrack, raw_key, raw_pass
 from .appearance import Texture, drifted, hand_mask, load_texture, pose_scores, usable_pixels
-from .articulation import SNAP_DEG, Joint, box_axes, constrain, fit_joint, off_hints_deg
+from .articulation import (
+    SNAP_DEG,
+    Joint,
+    box_axes,
+    constrain,
+    fit_joint,
+    off_hints_deg,
+    revolute_about,
+)
 from .camera import CameraEstimate, estimate_camera
 from .carry import carry_losses
 from .follow import TrackerSettings
@@ -44,7 +52,7 @@ from .hands import (
     onset_and_stop,
     surface_depth,
 )
-from .joint_track import JointTrack, track_on_joint
+from .joint_track import JointTrack, most_explaining, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces
 from .rest import SINK_MAX_M, depth_under_table, hull_points, level_at_rest, settle_on_table
 from .smooth import (
@@ -609,6 +617,24 @@ def run_track(
             along = _along_joint(
                 info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d, bad.get(child.index)
             )
+        if (
+            joint.type == "revolute"
+            and child.index not in pins
+            and hints is not None
+            and off_hints_deg(joint.axis, hints) > SNAP_DEG
+        ):
+            # Rotations measured under the hand can tilt the fitted axis past every hint:
+            # the turns about the hints are tracked too, and the one the texture explains
+            # best wins (two of six small faucet scans: the fit 39 and 63 deg off).
+            tracks = [along]
+            for h in hints:
+                about = revolute_about(
+                    T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, h, w
+                )
+                tracks.append(_along_joint(
+                    info, scene, T_cam, smoothed, about, child, T_pc_scan, K, kp2d, bad.get(child.index)
+                ))  # fmt: skip
+            along = most_explaining(tracks)
         if along is not None:
             joint = along.joint
             on_joint[child.index] = along

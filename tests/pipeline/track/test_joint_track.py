@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from pipeline.track.appearance import Texture, pose_scores, texture_score, usable_pixels
 from pipeline.track.articulation import Joint
-from pipeline.track.joint_track import JointTrack, track_on_joint
+from pipeline.track.joint_track import JointTrack, most_explaining, track_on_joint
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 SKIN_BGR = (130, 160, 220)  # inside the tracker's skin range, like a hand
@@ -241,3 +241,34 @@ def test_a_frame_showing_little_of_the_child_is_less_sure() -> None:
     # More samples than usual add nothing: the share is capped at 1.
     samples[20:30] = 4000
     assert np.allclose(JointTrack(joint, score, samples, seen).confidence()[20:30], 1.0)
+
+
+def test_of_joints_on_three_axes_the_true_one_explains_the_video_best() -> None:
+    """The flow's axis tilted 40 deg off the lever's (as rotations measured under a hand
+    came out on two faucet scans), the lever's own and one in its plane: the track on the
+    true axis explains the frames best and is the one kept, its angles right."""
+    s = _scene(1)
+    F = len(s["angles"])
+    tilt = np.radians(40.0)
+    axes = {
+        "tilted": np.array([0.0, -np.sin(tilt), np.cos(tilt)]),
+        "true": np.array([0.0, 0.0, 1.0]),
+        "in plane": np.array([1.0, 0.0, 0.0]),
+    }
+    tracks = {}
+    for name, axis in axes.items():
+        fitted = replace(
+            s["joint"], axis=axis, origin=np.array([0.01, 0.01, 0.0]), values=s["angles"]
+        )
+        tracks[name] = track_on_joint(
+            lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
+            s["tex"], K, s["hands"], 0.124,
+        )  # fmt: skip
+    best = most_explaining(tracks.values())
+    assert best is not None and best is tracks["true"]
+    err = np.degrees(np.abs(best.joint.values - s["angles"]))
+    assert np.median(err) < 0.5 and err.max() < 2.0, err.round(2)
+    # Held still, a track is no turn, whatever it scores.
+    still = replace(best, joint=replace(best.joint, values=np.zeros(F)))
+    assert most_explaining([still, tracks["tilted"]]) is tracks["tilted"]
+    assert most_explaining([still]) is still
