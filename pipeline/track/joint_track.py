@@ -19,7 +19,9 @@ over the whole video, where the true hinge stood out on four scans of the faucet
 when the few frames alone did not. The angle per frame comes from the score over
 an angle grid, chosen jointly over the video by dynamic programming with a cost
 on turning, so a frame that shows little of the part follows its neighbours; the
-grid spans the fit's range and grows where the chosen path meets its edge.
+grid spans the fit's range and grows where the chosen path meets its edge. Until
+the flow's turn begins the path keeps to the flow's angle, which the still child
+in plain view gives well and a poorly matching texture need not.
 """
 
 from __future__ import annotations
@@ -60,6 +62,8 @@ SEEN_QUANTILE = 75  # a frame showing the child on fewer samples than this perce
 SEEN_POWER = 2.0  # ... weighs in the final path by their share of it, to this power
 SMOOTH_FRAMES = 9  # window of the quadratic filter over the angles the path picked
 MIN_TURN_DEG = 5.0  # a track turning less than this is no turn (see most_explaining)
+REST_MARGIN = 5  # frames before the flow's turn begins that may be moving already
+REST_TOL_DEG = 5.0  # before that, the angle stays this close to the flow's
 
 
 @dataclass(frozen=True)
@@ -191,6 +195,36 @@ def _best_path(S: F64, step_deg: float) -> npt.NDArray[np.int64]:
     return path
 
 
+def _at_rest(seed: F64, ok: B) -> tuple[B, float]:
+    """``(F,)`` the frames before the flow's turn begins (``REST_MARGIN`` before its values
+    first leave their start by ``REST_TOL_DEG``), and the flow's angle there (rad, their
+    median).
+
+    There the child is still and in plain view, and the flow measures it well (0.2 deg off
+    on the faucet scans); the texture need not: a small scan's handle, at rest in the scan
+    configuration, scored 0.56 there and 0.61 turned 40 deg about a hinge 2 cm off, and the
+    angle path held that all video long.
+    """
+    F = len(seed)
+    posed = np.flatnonzero(ok)
+    if not len(posed):
+        return np.zeros(F, bool), 0.0
+    start = float(np.median(seed[posed[:REST_MARGIN]]))
+    turning = np.flatnonzero(ok & (np.abs(seed - start) > np.radians(REST_TOL_DEG)))
+    stop = (int(turning[0]) if len(turning) else 0) - REST_MARGIN
+    rest = ok & (np.arange(F) < stop)
+    return rest, float(np.median(seed[rest])) if rest.any() else 0.0
+
+
+def _pinned(S: F64, angles: F64, rest: B, angle: float) -> F64:
+    """``S`` (``(F, N)`` over ``angles``, rad) with the angles over ``REST_TOL_DEG`` from
+    ``angle`` ruled out on the ``rest`` frames, for :func:`_best_path`."""
+    out = np.array(S, copy=True)
+    far = np.abs(angles - angle) > np.radians(REST_TOL_DEG)
+    out[np.ix_(rest, far)] = -10.0  # under any path's worst score (NCC >= -1 a frame)
+    return out
+
+
 def _seen_weights(S: F64, n: npt.NDArray[np.int64]) -> F64:
     """``(F,)`` how much each frame's scores weigh against the cost of turning, by how much of
     the child it shows (the median samples over its angles, against the frames' SEEN_QUANTILE).
@@ -306,6 +340,7 @@ def track_on_joint(
         # video best (the angle path's summed score on CHECK_FRAMES frames) wins.
         reach = float(np.abs(seed[ok]).max())
         turned = ok & (np.abs(seed) > 0.3 * reach) if reach > 0 else np.zeros(F, bool)
+        rest, rest_angle = _at_rest(seed, ok)
         spans = np.array_split(np.flatnonzero(turned), SEARCH_FRAMES) if turned.any() else []
         span_of = {int(f): k for k, span in enumerate(spans) for f in span}
         posed = np.flatnonzero(ok)
@@ -352,7 +387,7 @@ def track_on_joint(
             S = np.stack(
                 list(pool.map(lambda f: scores(f, *checked[f], origin, coarse)[0], sorted(checked)))
             )
-            path = _best_path(S, CHECK_STEP_DEG)
+            path = _best_path(_pinned(S, coarse, rest[sorted(checked)], rest_angle), CHECK_STEP_DEG)
             turn = TURN_COST * CHECK_STEP_DEG * float(np.abs(np.diff(path)).sum())
             return float(np.nansum(S[np.arange(len(S)), path])) - turn
 
@@ -431,7 +466,7 @@ def track_on_joint(
         S, n = grid_scores(grid, True)
         if not np.isfinite(S).any():
             return None
-        path = _best_path(S, STEP_DEG)
+        path = _best_path(_pinned(S, grid, rest, rest_angle), STEP_DEG)
         rows = np.arange(F)
         # A path that reaches the grid's edge may go on past it: the flow's joint had seen 27
         # deg of one small faucet's 57 deg turn. The grid grows on that side and the path is
@@ -447,14 +482,16 @@ def track_on_joint(
             grid = np.r_[below, grid, above]
             S = np.c_[S_new[:, : len(below)], S, S_new[:, len(below) :]]
             n = np.c_[n_new[:, : len(below)], n, n_new[:, len(below) :]]
-            path = _best_path(S, STEP_DEG)
+            path = _best_path(_pinned(S, grid, rest, rest_angle), STEP_DEG)
         # The grid grows on the path of the unweighted scores: weighed down under the hand,
         # the turn stops short of the grid's edge (one small faucet's at 43.5 of 57 deg). On
         # the grid, frames that show little of the child then follow their neighbours more:
         # the few samples beside a hand holding the handle at the end of its turn matched an
         # angle 13 deg back best for 30 frames. The full-size faucets' handles went 6.2 -> 2.7
         # and 3.9 -> 3.2 deg p95 (that one 13.2 -> 12.6: not enough there).
-        path = _best_path(S * _seen_weights(S, n)[:, None], STEP_DEG)
+        path = _best_path(
+            _pinned(S * _seen_weights(S, n)[:, None], grid, rest, rest_angle), STEP_DEG
+        )
         values = grid[path] + _subgrid(S, path) * np.radians(STEP_DEG)
         score, samples = S[rows, path], n[rows, path]
         finite = np.isfinite(score)

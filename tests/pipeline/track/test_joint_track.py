@@ -272,3 +272,35 @@ def test_of_joints_on_three_axes_the_true_one_explains_the_video_best() -> None:
     still = replace(best, joint=replace(best.joint, values=np.zeros(F)))
     assert most_explaining([still, tracks["tilted"]]) is tracks["tilted"]
     assert most_explaining([still]) is still
+
+
+def test_the_angle_holds_the_flows_while_the_child_is_still_at_the_start() -> None:
+    """Before the turn the lever shows with its colours washed out (the scan's texture
+    matching it poorly, as on a small faucet scan), and a copy of it turned 40 deg about
+    the hinge shows clean beside it: the texture alone would hold 40 deg there. The flow
+    measures the still lever well, and the angles keep to it until it starts to turn."""
+    s = _scene(2)
+    F = len(s["angles"])
+    ghost = s["T_cam_parent"][0] @ s["joint"].motion(np.radians(40.0))[0] @ s["T_pc_scan"]
+    rng = np.random.default_rng(7)
+    for f in range(12):  # the still frames
+        img = s["frames"][f]
+        for T, colours in (
+            (ghost, s["tex"].colours),
+            (
+                s["truth"][f],
+                0.4 * s["tex"].colours + 0.6 * rng.uniform(0, 255, s["tex"].colours.shape),
+            ),
+        ):
+            P = s["tex"].vertices @ T[:3, :3].T + T[:3, 3]
+            uv = np.round((P @ K.T)[:, :2] / P[:, 2:3]).astype(int)
+            img[uv[:, 1], uv[:, 0]] = colours[:, ::-1].astype(np.uint8)
+    seed = s["angles"] + np.radians(s["rng"].normal(0, 0.5, F))  # the still lever's within 1 deg
+    fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
+    out = track_on_joint(
+        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
+        s["tex"], K, s["hands"], 0.124, s["hinge"],
+    )  # fmt: skip
+    assert out is not None and out.joint.values_source == "texture"
+    err = np.degrees(np.abs(out.joint.values - s["angles"]))
+    assert err[:8].max() < 2.0 and np.median(err[12:]) < 1.0, err.round(2)
