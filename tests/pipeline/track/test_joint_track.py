@@ -67,16 +67,23 @@ def _scene(seed: int) -> dict:
     )  # fmt: skip
 
 
+def _on_joint(s: dict, fitted: Joint, contact: np.ndarray | None = None) -> JointTrack | None:
+    """:func:`track_on_joint` on scene ``s`` (its frames, lever and hand) from the flow's
+    joint ``fitted``."""
+    F = len(s["angles"])
+    return track_on_joint(
+        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
+        s["tex"], K, s["hands"], 0.124, contact,
+    )  # fmt: skip
+
+
 def test_the_hinge_and_the_angles_come_from_the_texture() -> None:
     s = _scene(0)
     F = len(s["angles"])
     # The flow's joint: the right axis, a hinge 4 cm off and angles a few degrees off.
     seed = s["angles"] + np.radians(s["rng"].normal(0, 3, F))
     fitted = replace(s["joint"], origin=np.array([0.03, 0.03, 0.0]), values=seed)
-    out = track_on_joint(
-        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
-        s["tex"], K, s["hands"], 0.124,
-    )  # fmt: skip
+    out = _on_joint(s, fitted)
     assert out is not None
     assert np.linalg.norm(out.joint.origin[:2] - s["hinge"][:2]) < 0.004
     err = np.degrees(np.abs(out.joint.values - s["angles"]))
@@ -98,10 +105,7 @@ def test_a_turn_the_flow_under_reads_is_followed_past_the_fits_range() -> None:
     F = len(s["angles"])
     seed = 0.5 * s["angles"] + np.radians(s["rng"].normal(0, 2, F))
     fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
-    out = track_on_joint(
-        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
-        s["tex"], K, s["hands"], 0.124, s["hinge"],
-    )  # fmt: skip
+    out = _on_joint(s, fitted, s["hinge"])
     assert out is not None and out.joint.values_source == "texture"
     assert np.degrees(out.joint.values.max()) > np.degrees(seed.max()) + 15.0  # past the grid
     err = np.degrees(np.abs(out.joint.values - s["angles"]))
@@ -260,10 +264,7 @@ def test_of_joints_on_three_axes_the_true_one_explains_the_video_best() -> None:
         fitted = replace(
             s["joint"], axis=axis, origin=np.array([0.01, 0.01, 0.0]), values=s["angles"]
         )
-        tracks[name] = track_on_joint(
-            lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
-            s["tex"], K, s["hands"], 0.124,
-        )  # fmt: skip
+        tracks[name] = _on_joint(s, fitted)
     best = most_explaining(tracks.values())
     assert best is not None and best is tracks["true"]
     err = np.degrees(np.abs(best.joint.values - s["angles"]))
@@ -297,10 +298,7 @@ def test_the_angle_holds_the_flows_while_the_child_is_still_at_the_start() -> No
             img[uv[:, 1], uv[:, 0]] = colours[:, ::-1].astype(np.uint8)
     seed = s["angles"] + np.radians(s["rng"].normal(0, 0.5, F))  # the still lever's within 1 deg
     fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
-    out = track_on_joint(
-        lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
-        s["tex"], K, s["hands"], 0.124, s["hinge"],
-    )  # fmt: skip
+    out = _on_joint(s, fitted, s["hinge"])
     assert out is not None and out.joint.values_source == "texture"
     err = np.degrees(np.abs(out.joint.values - s["angles"]))
     assert err[:8].max() < 2.0 and np.median(err[12:]) < 1.0, err.round(2)
