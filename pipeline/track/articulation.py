@@ -131,19 +131,11 @@ def fit_joint(
         weight: ``(F,)`` frame weights (confidence); default all 1.
         axis_hints: ``(K, 3)`` likely axis directions in the parent frame (see :func:`box_axes`).
     """
-    M = _relative(T_cam_parent, T_cam_child, T_parent_child_scan)
+    M, w, rv, c, rays = _relative_motion(T_cam_parent, T_cam_child, T_parent_child_scan, weight)
     F = len(M)
-    w = np.ones(F) if weight is None else np.clip(np.asarray(weight, dtype=np.float64), 0, None)
-    if w.sum() <= 0:
-        w = np.ones(F)
-    rv = Rotation.from_matrix(M[:, :3, :3]).as_rotvec()
     angles = np.linalg.norm(rv, axis=1)
-    c = T_parent_child_scan[:3, 3]  # child centroid (part origin) in the parent frame at value 0
     moved = M[:, :3, :3] @ c + M[:, :3, 3]
     disp = np.linalg.norm(moved - c, axis=1)
-    # The camera's rays to the child, in the parent frame: depth errors lie along them.
-    rays = np.einsum("fji,fj->fi", T_cam_parent[:, :3, :3], T_cam_child[:, :3, 3])
-    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-9)
     good = w > 0.3 * w.max()
     scale = max(float(np.linalg.norm(c)), 0.05)
     if _moves_only_with_parent(T_cam_parent, M, c, good, scale) or (
@@ -194,21 +186,30 @@ def revolute_about(
     For a turn whose measured rotations came out tilted (see the module), an axis hint
     gives the joint the texture can then follow (:mod:`.joint_track`).
     """
-    M = _relative(T_cam_parent, T_cam_child, T_parent_child_scan)
-    w = (
-        np.ones(len(M))
-        if weight is None
-        else np.clip(np.asarray(weight, dtype=np.float64), 0, None)
-    )
-    if w.sum() <= 0:
-        w = np.ones(len(M))
+    M, w, rv, c, rays = _relative_motion(T_cam_parent, T_cam_child, T_parent_child_scan, weight)
     unit = np.asarray(axis, np.float64) / np.linalg.norm(axis)
-    rv = Rotation.from_matrix(M[:, :3, :3]).as_rotvec()
-    c = T_parent_child_scan[:3, 3]
-    rays = np.einsum("fji,fj->fi", T_cam_parent[:, :3, :3], T_cam_child[:, :3, 3])
-    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-9)
     joint = replace(_revolute(M, rv, c, w, unit), axis_source="hint")
     return _finished(joint, M, c, w, rays)
+
+
+def _relative_motion(
+    T_cam_parent: F64, T_cam_child: F64, T_parent_child_scan: F64, weight: npt.ArrayLike | None
+) -> tuple[F64, F64, F64, F64, F64]:
+    """What a joint is fitted to: the child's ``(F, 4, 4)`` parent-frame motions ``M`` from
+    the scan configuration, the ``(F,)`` frame weights (all 1 without any), the ``(F, 3)``
+    rotation vectors of ``M``, the child centroid ``c`` (part origin) in the parent frame at
+    value 0, and the ``(F, 3)`` unit rays from the camera to the child in the parent frame
+    (a monocular track's depth errors lie along them)."""
+    M = _relative(T_cam_parent, T_cam_child, T_parent_child_scan)
+    w = np.ones(len(M))
+    if weight is not None:
+        w = np.clip(np.asarray(weight, dtype=np.float64), 0, None)
+        if w.sum() <= 0:
+            w = np.ones(len(M))
+    rv = Rotation.from_matrix(M[:, :3, :3]).as_rotvec()
+    rays = np.einsum("fji,fj->fi", T_cam_parent[:, :3, :3], T_cam_child[:, :3, 3])
+    rays /= np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-9)
+    return M, w, rv, T_parent_child_scan[:3, 3], rays
 
 
 def _finished(joint: Joint, M: F64, c: F64, w: F64, rays: F64) -> Joint:
