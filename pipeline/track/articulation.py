@@ -48,9 +48,9 @@ SNAP_DEG = 35.0
 """A fitted axis within this of an axis hint may be replaced by it."""
 SNAP_COST = 1.5
 """... when the hint's median misfit is at most this times the fit's (plus 2 mm)."""
-MOVED_DEG = 3.0
+OFF_SCAN_DEG = 3.0
 """A child turned further than this off its scan configuration ..."""
-MOVED_FRAC = 0.03
+OFF_SCAN_FRAC = 0.03
 """... or slid further than this share of its size has a pose its axis decides."""
 CARRY_MARGIN = 30
 """Frames (a second at 30 fps) either side of a carried parent's motion where the hand
@@ -86,16 +86,16 @@ class Joint:
         return float(self.values.min()), float(self.values.max())
 
     def moved(self, size: float) -> npt.NDArray[np.bool_]:
-        """``(F,)`` frames whose child pose the axis decides: turned more than ``MOVED_DEG``
-        (slid more than ``MOVED_FRAC`` of the child's ``size``, m) off the scan configuration.
+        """``(F,)`` frames whose child pose the axis decides: turned more than ``OFF_SCAN_DEG``
+        (slid more than ``OFF_SCAN_FRAC`` of the child's ``size``, m) off the scan configuration.
 
         An axis ``SNAP_DEG`` off moves such a pose by 0.6 of the turn (slide) or more: about
         2 deg (2% of the size) here, the issue's rotation and translation targets.
         """
         if self.type == "revolute":
-            return np.abs(self.values) > np.radians(MOVED_DEG)
+            return np.abs(self.values) > np.radians(OFF_SCAN_DEG)
         if self.type == "prismatic":
-            return np.abs(self.values) > MOVED_FRAC * size
+            return np.abs(self.values) > OFF_SCAN_FRAC * size
         return np.zeros(len(self.values), bool)
 
     def motion(self, value: npt.ArrayLike) -> F64:

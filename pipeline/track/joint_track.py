@@ -197,8 +197,8 @@ def _best_path(S: F64, step_deg: float) -> npt.NDArray[np.int64]:
 
 def _at_rest(seed: F64, ok: B) -> tuple[B, float]:
     """``(F,)`` the frames before the flow's turn begins (``REST_MARGIN`` before its values
-    first leave their start by ``REST_TOL_DEG``), and the flow's angle there (rad, their
-    median).
+    first leave their start, the median of its first ``REST_MARGIN`` posed frames, by
+    ``REST_TOL_DEG``), and the flow's angle there (rad, their median).
 
     There the child is still and in plain view, and the flow measures it well (0.2 deg off
     on the faucet scans); the texture need not: a small scan's handle, at rest in the scan

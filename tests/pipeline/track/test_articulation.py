@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.track.articulation import (
-    MOVED_DEG,
-    MOVED_FRAC,
+    OFF_SCAN_DEG,
+    OFF_SCAN_FRAC,
     SNAP_DEG,
     Joint,
     box_axes,
@@ -286,10 +286,10 @@ def test_poses_an_askew_axis_moves_past_the_targets_are_the_moved_ones(
     if kind == "revolute":
         R = np.einsum("nji,njk->nik", A[:, :3, :3], B[:, :3, :3])
         moved_by = np.degrees(Rotation.from_matrix(R).magnitude())
-        target, far = 2.0, np.abs(values) > 2 * np.radians(MOVED_DEG)
+        target, far = 2.0, np.abs(values) > 2 * np.radians(OFF_SCAN_DEG)
     else:
         moved_by = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1) / size * 100
-        target, far = 2.0, np.abs(values) > 2 * MOVED_FRAC * size
+        target, far = 2.0, np.abs(values) > 2 * OFF_SCAN_FRAC * size
     moved = true.moved(size)
     assert np.all(moved_by[~moved] <= target + 1e-9)
     assert np.all(moved_by[far] > target)
