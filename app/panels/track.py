@@ -5,7 +5,8 @@ gizmo at one frame) and ``bad`` (frame ranges marked wrong). Scrubbing itself
 never writes ``task.json``. "Split parts by motion" runs the stage as
 ``r2r2r track --split-by-motion`` does: a piece the demo moves on its own (a
 drawer, a handle) becomes a part (a ``carve`` part edit), a part it moves only with
-its parent is merged into it (a ``merge`` edit), reconstruct runs again, then track.
+its parent is merged into it (a ``merge`` edit), reconstruct runs again, then track,
+repeated while that track asks for more edits.
 """
 
 from __future__ import annotations

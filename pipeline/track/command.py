@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="make each piece the demo moves on its own (a drawer, a handle) a part, and merge "
         "each part it moves only with its parent into it: adds 'carve' and 'merge' part edits "
-        "to task.json, re-runs reconstruct, then tracks again",
+        "to task.json, re-runs reconstruct, then tracks again (repeated while the new track asks "
+        "for more, three rounds at most)",
     )
 
 

@@ -62,6 +62,7 @@ GROW_STEPS = 2  # supervoxel rings a piece grows into surface the first frame di
 MIN_PIECE_FRACTION = 0.05  # of its object's points: smaller ones are mostly mis-fused edges
 MAX_PIECE_FRACTION = 0.9  # a piece this large is the whole object moving: no split
 SAME_PART_IOU = 0.8  # a piece that already is a part needs no carve
+SPLIT_ROUNDS = 3  # rounds of edits split_by_motion makes at most
 
 
 class NothingMovesError(R2R2RError):
@@ -386,11 +387,14 @@ def split_by_motion(
     use_cache: bool = True,
 ) -> tuple[TrackResult, list[str], list[str]]:
     """Track; carve every piece the demo moves on its own into a part, merge every child
-    that moves only with its parent into it; reconstruct; track again.
+    that moves only with its parent into it; reconstruct; track again, until nothing changes.
 
     What a user does by hand in the parts panel, in one call: the carve and merge edits
     are appended to ``task.reconstruct.part_edits`` (so they are kept and re-applied),
-    ``reconstruct`` runs again, then ``track``.
+    ``reconstruct`` runs again, then ``track``. The new track can show more: a child whose
+    joint its parent's drifting track hid on the first pass rides on the body tracked on
+    the merged pieces' features. So the loop goes on while a track asks for edits, for at
+    most ``SPLIT_ROUNDS`` rounds of edits.
 
     Returns:
         The last track's result, the names of the new parts and those of the parts merged
@@ -400,26 +404,41 @@ def split_by_motion(
         R2R2RError: as ``run_reconstruct`` and ``run_track`` do.
     """
     from ..reconstruct import run_reconstruct
-    from ._assets import load_scene
     from .stage import run_track
 
-    # The first pass's warnings speak of parts that the split replaces: kept back, and
-    # given out only when nothing is split.
-    merges: dict[str, PartEdit] = {}
-    with warnings.catch_warnings(record=True) as first:
-        warnings.simplefilter("always")
-        try:
-            result = run_track(ws, progress=progress, cancel=cancel, use_cache=use_cache)
-            pieces = result.moving_pieces
-            merges = _merge_edits(ws, result.riders)
-        except NothingMovesError as exc:
-            if not exc.pieces:
-                raise
-            pieces = exc.pieces
-    if not pieces and not merges:
-        for w in first:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        return result, [], []
+    added: list[str] = []
+    merged: list[str] = []
+    for round_ in range(SPLIT_ROUNDS + 1):
+        # A pass's warnings speak of parts that the split replaces: kept back, and given
+        # out only from the pass that changes nothing (or the last one).
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            try:
+                result = run_track(
+                    ws, progress=progress, cancel=cancel, use_cache=use_cache or round_ > 0
+                )
+            except NothingMovesError as exc:
+                if not exc.pieces or round_ == SPLIT_ROUNDS:
+                    raise
+                pieces, merges = exc.pieces, {}
+            else:
+                pieces, merges = result.moving_pieces, _merge_edits(ws, result.riders)
+        if round_ == SPLIT_ROUNDS or not (pieces or merges):
+            for w in seen:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+            return result, added, merged
+        added += _apply_edits(ws, pieces, merges)
+        merged += list(merges)
+        run_reconstruct(ws, progress=progress, cancel=cancel)
+    raise AssertionError("unreachable: the last round returns")
+
+
+def _apply_edits(
+    ws: Workspace, pieces: Sequence[MovingPiece], merges: dict[str, PartEdit]
+) -> list[str]:
+    """Append a carve per piece and the merges to the task's part edits; the new parts' names."""
+    from ._assets import load_scene
+
     task = ws.load()
     taken = {p.name for p in load_scene(ws.assets_dir).parts}
     taken |= {e.name for e in task.reconstruct.part_edits if e.name}
@@ -428,5 +447,4 @@ def split_by_motion(
     task.reconstruct.part_edits += [p.edit(n) for p, n in zip(pieces, added, strict=True)]
     task.reconstruct.part_edits += list(merges.values())
     ws.save(task)
-    run_reconstruct(ws, progress=progress, cancel=cancel)
-    return run_track(ws, progress=progress, cancel=cancel), added, list(merges)
+    return added

@@ -130,12 +130,14 @@ def test_pieces_the_demo_moves_only_with_their_parent_are_merged_into_it(
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        _, added, merged = split_by_motion(ws, use_cache=False)
+        result, added, merged = split_by_motion(ws, use_cache=False)
 
-    # Every merged part was a child, and each got its own merge by places. A child whose own
-    # track drifted on its parent even at rest keeps its joint: on one scan of six parts,
-    # two of the five children did (the cut and the scan differ from run to run).
+    # Every merged part was a child, and each got its own merge by places. A child whose
+    # track drifted on its parent's drifting track kept its joint on the first pass (two of
+    # five on one scan), and rides on the body tracked on the merged pieces in the next: the
+    # merges go on until the last track asks for none.
     assert added == [] and merged and set(merged) <= set(children)
+    assert result.riders == () and result.moving_pieces == ()
     edits = ws.load().reconstruct.part_edits
     assert [e.op for e in edits] == ["merge"] * len(merged)
     assert all(e.points and not e.groups for e in edits)  # places, which re-runs keep
