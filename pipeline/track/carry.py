@@ -38,7 +38,7 @@ PAUSE_FRAMES = 2.0  # px of displacement misfit one px/frame of palm speed at pi
 MISS_SHARE = 0.25  # the palm's displacement may miss the part's by this share of it (+5 px) ...
 PAUSE_SHARE = 0.05  # ... and the palm may move this share of it a frame at the pick and the drop,
 PAUSE_PEAK = 0.35  # ... and this share of its top speed between them
-WITH_PALM = 0.4  # a part moves with the palm when their image velocities differ by under this share
+WITH_PALM = 0.4  # a part moving with the palm: its velocity is the palm's, scaled, to this share
 SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
 MISFIT = 2.0  # a measurement next to a loss with over this times the part's median error ...
 MAX_TRIM = 20  # ... joins the loss, up to this many frames each side
@@ -94,7 +94,14 @@ def _moved(T_a: F64, T_b: F64, size: float) -> bool:
 
 
 def _with_palm(T: F64, end: int, beside: int, K: F64, kp2d: F64) -> bool:
-    """Whether the part's image moves with the palm's between frames ``beside`` and ``end``."""
+    """Whether the part's image moves with the palm's between frames ``beside`` and ``end``.
+
+    With it means as the carry moves it (:func:`_carry_one`): the palm's velocity scaled by
+    ``1 / MAX_SCALE .. MAX_SCALE``. Unscaled, the full-size toy, moving 0.54 times its palm
+    as its measurements began to drift in the hand, was taken for a part at rest: its carry
+    needed a pick at a pause that never came, and its 39 frames (up to 20% of its size off in
+    depth, sunk under the table) were gap-filled 4.6-7.6 deg off.
+    """
     if not 0 <= beside < len(T):
         return False
     palm = kp2d[[beside, end]][:, list(PALM)].mean(axis=1)  # (2, 2) px
@@ -102,10 +109,14 @@ def _with_palm(T: F64, end: int, beside: int, K: F64, kp2d: F64) -> bool:
         return False
     c = T[[beside, end], :3, 3]
     uv = (c @ K.T)[:, :2] / c[:, 2:3]
-    v_palm = float(np.linalg.norm(palm[1] - palm[0]))
-    return v_palm > 1.0 and float(np.linalg.norm(uv[1] - uv[0] - (palm[1] - palm[0]))) < (
-        WITH_PALM * v_palm
-    )
+    vp, vu = palm[1] - palm[0], uv[1] - uv[0]
+    v_palm = float(np.linalg.norm(vp))
+    if v_palm <= 1.0:
+        return False
+    scale = float(vu @ vp) / v_palm**2
+    if not 1 / MAX_SCALE <= scale <= MAX_SCALE:
+        return False
+    return float(np.linalg.norm(vu - scale * vp)) < WITH_PALM * scale * v_palm
 
 
 def carry_losses(

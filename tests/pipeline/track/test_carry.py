@@ -157,6 +157,23 @@ def test_a_part_lost_while_already_in_the_hand_is_carried_from_the_loss() -> Non
     assert err.max() < 4.0, err.max()
 
 
+def test_a_part_lost_in_the_hand_that_moves_less_than_the_palm_is_carried_from_the_loss() -> None:
+    """The full-size toy's image moved 0.55-0.7 times its palm's when its measurements began
+    to drift in the hand: that is still moving with the palm (at the carry's scale), so the
+    loss needs no pick at a pause."""
+    truth, _, kp = _pick_and_place(np.random.default_rng(7), gain=1.8)
+    lost = PICK + 5
+    valid = np.ones(F, bool)
+    valid[lost:FOUND] = False
+    fill = truth.copy()
+    uv = _uv(truth)
+    fill[lost:FOUND] = _poses(_lerp_fill(uv, lost, FOUND)[lost:FOUND])
+    out, spans = carry_losses(fill, valid, SIZE, kp, K)
+    assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=FOUND)]
+    err = np.linalg.norm(_uv(out) - uv, axis=1)[lost:FOUND]
+    assert err.max() < 4.0, err.max()
+
+
 def test_a_lifted_part_keeps_its_depth_on_the_plane_of_its_pick_and_drop() -> None:
     """A camera looking 50 deg down at the table; the part is lifted 6 cm on its way, which
     moves it along the rays as much as across them: the lerp of the end depths misses the
