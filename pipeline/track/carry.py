@@ -41,8 +41,9 @@ PAUSE_PEAK = 0.35  # ... and this share of its top speed between them
 WITH_PALM = 0.4  # a part moving with the palm: its velocity is the palm's, scaled, to this share
 SMOOTH_FRAMES = 7  # window of the quadratic filter over the hand's motion
 MISFIT = 2.0  # a measurement next to a loss with over this times the part's median error ...
-MAX_TRIM = 20  # ... joins the loss, up to this many frames each side
+MAX_TRIM = 25  # ... joins the loss, up to this many frames each side
 RISE_STEP = 0.05  # ... with the frames its error rose over, by this share of the median a frame
+WEAK_SHARE = 0.5  # ... and so does one on under this share of its median inliers
 MAX_BRIDGE = 10  # two losses at most this many misfit frames apart are one
 MAX_SCALE = 2.0  # the part's image moves up to this many times the palm's, or this share of it
 
@@ -128,6 +129,7 @@ def carry_losses(
     part: int = 0,
     up: F64 | None = None,
     error_px: F64 | None = None,
+    inliers: F64 | None = None,
 ) -> tuple[F64, list[CarrySpan]]:
     """Fill the losses of one part that a hand on it spans with the hand's motion.
 
@@ -145,7 +147,11 @@ def carry_losses(
     ``MAX_TRIM`` each side. They are carried with the loss when it is carried (and left as
     they were when it is not). Two losses with only such frames between are carried as one
     when they can be: a re-find in the hand on points that slid with the fingers (a toy's,
-    nine frames 9-27 deg off) is no measurement to carry from.
+    nine frames 9-27 deg off) is no measurement to carry from. So are the frames next to a
+    loss measured on under ``WEAK_SHARE`` of the part's median ``inliers``: the few points a
+    hand leaves uncovered as it lets go (the full-size mug's 21, tracked back from where it
+    was found again, drifted to 8.5 deg off on 36 points against its 146, their error still
+    low; a carry ending on them put the release 27 frames late, and 9 carried on past them).
 
     Args:
         T_cam_part: ``(F, 4, 4)`` the part's smoothed, gap-filled track (camera frame).
@@ -160,6 +166,8 @@ def carry_losses(
         error_px: ``(F,)`` the measurements' mean reprojection error (inf where none: such a
             valid frame, a user's fix, is never taken in), or None to take the valid frames
             as they are.
+        inliers: ``(F,)`` the measurements' inlier counts (inf where a valid frame is a
+            user's fix), or None to take no frame as weak.
 
     Returns:
         ``(F, 4, 4)`` the track with the carried losses replaced, and the spans carried
@@ -168,7 +176,7 @@ def carry_losses(
     out = np.array(T_cam_part, copy=True)
     spans: list[CarrySpan] = []
     seen = np.all(np.isfinite(kp2d), axis=(2, 3))  # (F, H)
-    misfit = _misfits(valid, error_px)
+    misfit = _misfits(valid, error_px) | _weak(valid, inliers)
     floor = 0  # one past the frame after the last span carried: spans never share a frame
 
     def carried(loss: tuple[int, int]) -> bool:
@@ -177,7 +185,7 @@ def carry_losses(
             return False
         wide = _widen(*loss, valid, misfit)
         for a, b in dict.fromkeys([(max(wide[0], floor), wide[1]), loss]):  # widened first
-            carry = _carry_loss(out, a, b, size, seen, kp2d, K, up)
+            carry = _carry_loss(out, a, b, size, seen, kp2d, K, up, loss)
             if carry is not None:
                 out[a:b] = carry[1]
                 spans.append(CarrySpan(part, carry[0], a, b))
@@ -213,9 +221,21 @@ def _bridged(losses: list[tuple[int, int]], misfit: B) -> list[list[tuple[int, i
 
 
 def _carry_loss(
-    T: F64, a: int, b: int, size: float, seen: B, kp2d: F64, K: F64, up: F64 | None
+    T: F64,
+    a: int,
+    b: int,
+    size: float,
+    seen: B,
+    kp2d: F64,
+    K: F64,
+    up: F64 | None,
+    loss: tuple[int, int] | None = None,
 ) -> tuple[int, F64] | None:
-    """The carrying hand and the poses of frames ``[a, b)``, or None when no hand carries it."""
+    """The carrying hand and the poses of frames ``[a, b)``, or None when no hand carries it.
+
+    ``loss`` is the loss that ``[a, b)`` widens: the hand must be on the part at each end of
+    either (a hand that let go of a part may be gone by the first firm measurement of it).
+    """
     F, H = kp2d.shape[:2]
     if a == 0 or b == F or b - a < MIN_GAP or not _moved(T[a - 1], T[b], size):
         return None
@@ -223,8 +243,16 @@ def _carry_loss(
     for h in range(H):
         if seen[a:b, h].mean() < MIN_SEEN:
             continue
-        fa = _hand_at_end(a - 1, 1, F, seen[:, h], kp2d[:, h], T, size, K)
-        fb = _hand_at_end(b, -1, F, seen[:, h], kp2d[:, h], T, size, K)
+        hand = (seen[:, h], kp2d[:, h])
+        ends = dict.fromkeys([(a, b), loss or (a, b)])
+        fa = next(
+            (f for e, _ in ends if (f := _hand_at_end(e - 1, 1, F, *hand, T, size, K)) is not None),
+            None,
+        )
+        fb = next(
+            (f for _, e in ends if (f := _hand_at_end(e, -1, F, *hand, T, size, K)) is not None),
+            None,
+        )
         if fa is not None and fb is not None and (best is None or fa < best[1]):
             best = (h, fa)
     if best is None:
@@ -257,17 +285,32 @@ def _misfits(valid: B, error_px: F64 | None) -> B:
     return out
 
 
+def _weak(valid: B, inliers: F64 | None) -> B:
+    """``(F,)`` valid frames measured on under ``WEAK_SHARE`` of the part's median inliers."""
+    if inliers is None or not valid.any():
+        return np.zeros(len(valid), bool)
+    n = np.asarray(inliers, np.float64)
+    measured = valid & np.isfinite(n)  # inf: a user's fix, never taken in
+    if not measured.any():
+        return np.zeros(len(valid), bool)
+    return measured & (n < WEAK_SHARE * float(np.median(n[measured])))
+
+
 def _widen(a: int, b: int, valid: B, misfit: B) -> tuple[int, int]:
-    """The loss ``[a, b)`` with the misfit valid frames next to it, on a side where a valid
-    frame that fits (the carry's end) lies within ``MAX_TRIM`` frames; else that side as is."""
+    """The loss ``[a, b)`` with the misfit valid frames next to it (and the short losses
+    among them), on a side where a valid frame that fits (the carry's end) lies within
+    ``MAX_TRIM`` frames; else that side as is."""
     F = len(valid)
+    passable = misfit.copy()
+    for x, y in true_runs(~valid):
+        passable[x:y] |= y - x < MIN_GAP
     start = a
-    while start > 0 and a - start < MAX_TRIM and misfit[start - 1]:
+    while start > 0 and a - start < MAX_TRIM and passable[start - 1]:
         start -= 1
     if start == 0 or not valid[start - 1] or misfit[start - 1]:
         start = a
     stop = b
-    while stop < F and stop - b < MAX_TRIM and misfit[stop]:
+    while stop < F and stop - b < MAX_TRIM and passable[stop]:
         stop += 1
     if stop == F or not valid[stop] or misfit[stop]:
         stop = b

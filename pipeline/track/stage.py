@@ -562,10 +562,12 @@ def run_track(
         if p.index not in tracked or p.index in unfound:
             continue
         error = raw.error_px[:, p.index].copy()
+        inliers = raw.inliers[:, p.index].copy()
         error[list(pins.get(p.index, {}))] = np.inf  # a user's fix is never carried over
+        inliers[list(pins.get(p.index, {}))] = np.inf
         T_p, found = carry_losses(
             T_cam[:, p.index], s.valid, p.size, kp2d, K, p.index, up=T_cam_world[:3, 2],
-            error_px=error,
+            error_px=error, inliers=inliers,
         )  # fmt: skip
         T_cam[:, p.index] = T_rigid[:, p.index] = T_p
         for span in found:

@@ -318,3 +318,31 @@ def test_two_losses_a_misfit_re_find_apart_are_carried_as_one() -> None:
     # Without the errors, the re-find is a measurement: each loss is carried on its own.
     _, apart = carry_losses(_poses(seen_uv), valid, SIZE, kp, K)
     assert all(s.stop <= refind[0] or s.start > refind[-1] for s in apart)
+
+
+def test_the_weak_measurements_after_a_drop_are_carried_to_the_first_firm_one() -> None:
+    """Put down and still under the withdrawing hand, the part is first measured on the few
+    points the hand leaves (a quarter of its usual inliers) and those poses are off, 12 px
+    falling to 0 (the full-size mug's, 8.5 deg), with a frame lost among them. The carry runs on to the first firm
+    measurement, though the hand is out of view by then, and holds the part where that puts
+    it; without the inliers it ends on the first weak one, and carries the part to it."""
+    truth, fill, kp = _pick_and_place(np.random.default_rng(11))
+    uv = _uv(truth)
+    weak = np.arange(FOUND, FOUND + 13)
+    seen_uv = _uv(fill)
+    seen_uv[weak] += np.outer(np.linspace(12.0, 0.0, len(weak)), [1.0, 0.5])
+    gap = FOUND + 11  # one frame lost among them, too far on for the losses to be one
+    valid = _valid()
+    valid[gap] = False
+    seen_uv = _lerp_fill(seen_uv, gap, gap + 1)
+    kp[FOUND + 3 :] = np.nan  # the hand has left the view
+    inliers = np.full(F, 120.0)
+    inliers[weak] = 30.0
+    measured = _poses(seen_uv)
+    out, spans = carry_losses(measured, valid, SIZE, kp, K, inliers=inliers)
+    firm = int(weak[-1]) + 1
+    assert spans == [CarrySpan(part=0, hand=0, start=LOST, stop=firm)]
+    err = np.linalg.norm(_uv(out) - uv, axis=1)[LOST:firm]
+    assert err.max() < 4.0, err.max()
+    _, weak_end = carry_losses(measured, valid, SIZE, kp, K)
+    assert weak_end == [CarrySpan(part=0, hand=0, start=LOST, stop=FOUND)]
