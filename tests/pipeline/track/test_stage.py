@@ -83,11 +83,15 @@ def test_tracks_the_toy_and_writes_the_format(toy: Workspace) -> None:
         parts[0]["extent"]
     )
     assert np.median(rot) < 5.0 and np.median(trans) < 0.06
-    # While the hand sets the toy down the track drifts into the table; those frames
-    # (about a fifth) are lost, not valid, so the valid ones stay the accurate ones.
+    # While the hand sets the toy down the track drifts into the table, and coming out of
+    # the hand it is measured on few points: those frames (about a third) are posed from the
+    # hand that carries it, not valid, so the valid ones stay the accurate ones, and few
+    # frames have no pose at all.
     valid = tr["valid"][:, 0]
-    assert (~valid).mean() < 0.25
+    posed = valid | tr["carried"][:, 0]
+    assert (~posed).mean() < 0.1 and (~valid).mean() < 0.45
     assert np.percentile(trans[valid], 95) < 0.5 and np.percentile(rot[valid], 95) < 8.0
+    assert np.percentile(rot[posed], 95) < 8.0
     # Where a measured pose is right, the confidence says so (the app flags the rest).
     right = valid & (rot < 1.0) & (trans < 0.01)
     sure = tr["confidence"][:, 0] >= toy.load().track.min_confidence
