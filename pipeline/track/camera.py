@@ -233,6 +233,9 @@ def calibrate(
     points, pooled over the frames (the camera is static), are one more. :func:`_fit_focal`
     then fits the focal length alone (principal point kept, square pixels, no
     distortion). The fit is kept only when it is well supported and explains the views.
+    The table's view alone may do: a toy cut into three pieces had none found on 25 points
+    in any frame, and the scan phone's focal length, 4.5% off, left its body without a pose
+    in half the frames; its table's 1639 points fitted the demo's to 0.2%.
     """
     sift = cv2.SIFT.create(nfeatures=3000, contrastThreshold=0.02)
     matcher = Matcher(scene)
@@ -268,7 +271,7 @@ def calibrate(
                 obj.append(tfit.points.astype(np.float32))
                 img.append(tfit.xy.astype(np.float32))
             n = sum(len(o) for o in obj)
-            if len(obj) < 2 or n < MIN_CALIB_POINTS:
+            if not obj or n < MIN_CALIB_POINTS:
                 warning = (
                     f"too little of the scene was recognised to fit the demo camera's focal length ({n} points); "
                     "using the scan phone's (set task.track.focal_px if the demo used another lens)"

@@ -74,6 +74,11 @@ def test_the_focal_length_is_fitted_from_a_far_start_and_its_spread_is_honest() 
     assert fitted is not None
     rms, K_fit, spread = fitted
     assert abs(K_fit[0, 0] / 515.0 - 1) < 0.005 and rms < 1.0 and spread < MAX_FOCAL_STD
+    # The table alone does too (a toy cut finely has no piece found on 25 points in a frame).
+    obj, img = _views(K, rng, [(0.3, 0.9, 1600)])
+    fitted = _fit_focal(obj, img, start)
+    assert fitted is not None
+    assert abs(fitted[1][0, 0] / 515.0 - 1) < 0.005 and fitted[2] < MAX_FOCAL_STD
     # Two small, far views cannot tell focal length from depth.
     obj, img = _views(K, rng, [(0.02, 1.5, 30), (0.02, 1.5, 30)])
     fitted = _fit_focal(obj, img, start)
