@@ -144,6 +144,14 @@ SHOWN_JS = """
 }
 """
 
+SHOWN_SINCE_JS = """
+(f) => {
+  const r2 = window.__r2;
+  const inp = [...r2.inputs].reverse().find((i) => i.v === f);
+  return inp ? r2.shown.filter((s) => s.t >= inp.t).map((s) => s.f) : [];
+}
+"""
+
 TYPE_JS = """
 (el, text) => {
   el.focus();
@@ -567,7 +575,8 @@ class _Client:
     rng: np.random.Generator
     page_ms: list[float] = field(default_factory=list)
     overtaken: int = 0
-    missed: list[int] = field(default_factory=list)
+    missed: list[tuple[int, tuple[int, ...]]] = field(default_factory=list)
+    """Scrubs whose frame never showed: the frame, and those the page showed since."""
     dropped: int = 0
     tab: str = ""
     last_frame: int = -1
@@ -600,7 +609,7 @@ class _Client:
         except Exception as exc:  # playwright's TimeoutError
             if "Timeout" not in type(exc).__name__:
                 raise
-            self.missed.append(f)
+            self.missed.append((f, tuple(await self.page.evaluate(SHOWN_SINCE_JS, f))))
             return
         ms = float(await shown.json_value())
         if ms < 0:
@@ -816,6 +825,22 @@ async def _consistency(app: App, clients: list[_Client]) -> tuple[list[str], lis
     return out, crossed
 
 
+def _crossed_midway(clients: list[_Client]) -> list[tuple[int, int]]:
+    """The ``(client, frame)`` scrubs that never showed because another client's crossed them.
+
+    The crossing :func:`_consistency` finds at the end happens mid-run too: a client's frame,
+    overtaken by one image of another client's scrub, never shows on its page, and if no
+    other scrub follows within the wait (the others' last ones done), its page shows nothing
+    after but that one frame. Seen once in a clean-clone CI run, under the full suite.
+    """
+    return [
+        (c.index, f)
+        for c in clients
+        for f, since in c.missed
+        if len(set(since)) == 1 and any(since[0] in d.scrubbed for d in clients if d is not c)
+    ]
+
+
 def _check_fields(app: App, clients: list[_Client], rec: _Recorder) -> list[FieldCheck]:
     """Each field's history on disk against what its client typed (each edit was seen saved)."""
     state = app.state
@@ -871,6 +896,7 @@ def run_load(root: Path, *, seconds: float = 60.0, seed: int = 0) -> LoadResult:
         try:
             _instrument(app, rec)
             clients, runs, inconsistencies, crossed = asyncio.run(_drive(app, seconds, seed))
+            midway = _crossed_midway(clients)
             fields = _check_fields(app, clients, rec)
         finally:
             app.close()
@@ -884,7 +910,7 @@ def run_load(root: Path, *, seconds: float = 60.0, seed: int = 0) -> LoadResult:
                 server_ms=tuple(rec.server_ms(c.index)),
                 image_ms=tuple(rec.server_ms(c.index, "drawn")),
                 overtaken=c.overtaken,
-                missed=len([f for f in c.missed if (c.index, f) not in crossed]),
+                missed=len([f for f, _ in c.missed if (c.index, f) not in {*crossed, *midway}]),
             )
             for c in clients
         ),
@@ -897,5 +923,10 @@ def run_load(root: Path, *, seconds: float = 60.0, seed: int = 0) -> LoadResult:
         crossed=tuple(
             f"client {a}'s scrub to frame {f} crossed another client's: that one's page kept it"
             for a, f in crossed
+        )
+        + tuple(
+            f"client {a}'s scrub to frame {f} crossed another client's mid-run: its page showed "
+            "only that one's frame after it"
+            for a, f in midway
         ),
     )
