@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pipeline.track.carry import PALM, CarrySpan, carry_losses
 
@@ -143,26 +144,21 @@ def test_no_hand_in_the_loss_means_no_carry() -> None:
     assert spans == [] and np.array_equal(out, fill)
 
 
-def test_a_part_lost_while_already_in_the_hand_is_carried_from_the_loss() -> None:
-    truth, _, kp = _pick_and_place(np.random.default_rng(4))
+@pytest.mark.parametrize(
+    ("seed", "gain"),
+    [
+        (4, 1.0),
+        # The full-size toy's image moved 0.55-0.7 times its palm's when its measurements
+        # began to drift in the hand: that is still moving with the palm (at the carry's
+        # scale), so the loss needs no pick at a pause.
+        (7, 1.8),
+    ],
+)
+def test_a_part_lost_while_already_in_the_hand_is_carried_from_the_loss(
+    seed: int, gain: float
+) -> None:
+    truth, _, kp = _pick_and_place(np.random.default_rng(seed), gain=gain)
     lost = PICK + 5  # the hand has the part, and it moves with the palm, when it is lost
-    valid = np.ones(F, bool)
-    valid[lost:FOUND] = False
-    fill = truth.copy()
-    uv = _uv(truth)
-    fill[lost:FOUND] = _poses(_lerp_fill(uv, lost, FOUND)[lost:FOUND])
-    out, spans = carry_losses(fill, valid, SIZE, kp, K)
-    assert spans == [CarrySpan(part=0, hand=0, start=lost, stop=FOUND)]
-    err = np.linalg.norm(_uv(out) - uv, axis=1)[lost:FOUND]
-    assert err.max() < 4.0, err.max()
-
-
-def test_a_part_lost_in_the_hand_that_moves_less_than_the_palm_is_carried_from_the_loss() -> None:
-    """The full-size toy's image moved 0.55-0.7 times its palm's when its measurements began
-    to drift in the hand: that is still moving with the palm (at the carry's scale), so the
-    loss needs no pick at a pause."""
-    truth, _, kp = _pick_and_place(np.random.default_rng(7), gain=1.8)
-    lost = PICK + 5
     valid = np.ones(F, bool)
     valid[lost:FOUND] = False
     fill = truth.copy()
