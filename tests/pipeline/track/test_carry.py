@@ -319,9 +319,10 @@ def test_two_losses_a_misfit_re_find_apart_are_carried_as_one() -> None:
 def test_the_weak_measurements_after_a_drop_are_carried_to_the_first_firm_one() -> None:
     """Put down and still under the withdrawing hand, the part is first measured on the few
     points the hand leaves (a quarter of its usual inliers) and those poses are off, 12 px
-    falling to 0 (the full-size mug's, 8.5 deg), with a frame lost among them. The carry runs on to the first firm
-    measurement, though the hand is out of view by then, and holds the part where that puts
-    it; without the inliers it ends on the first weak one, and carries the part to it."""
+    falling to 0 (the full-size mug's, 8.5 deg), with a frame lost among them. The carry
+    runs on to the first firm measurement, though the hand is out of view by then, and holds
+    the part where that puts it; without the inliers it ends on the first weak one, and
+    carries the part to it."""
     truth, fill, kp = _pick_and_place(np.random.default_rng(11))
     uv = _uv(truth)
     weak = np.arange(FOUND, FOUND + 13)
