@@ -177,13 +177,14 @@ def carry_losses(
     spans: list[CarrySpan] = []
     seen = np.all(np.isfinite(kp2d), axis=(2, 3))  # (F, H)
     misfit = _misfits(valid, error_px) | _weak(valid, inliers)
+    passable = _passable(valid, misfit)
     floor = 0  # one past the frame after the last span carried: spans never share a frame
 
     def carried(loss: tuple[int, int]) -> bool:
         nonlocal floor
         if loss[0] < floor:
             return False
-        wide = _widen(*loss, valid, misfit)
+        wide = _widen(*loss, valid, misfit, passable)
         for a, b in dict.fromkeys([(max(wide[0], floor), wide[1]), loss]):  # widened first
             carry = _carry_loss(out, a, b, size, seen, kp2d, K, up, loss)
             if carry is not None:
@@ -244,21 +245,20 @@ def _carry_loss(
         if seen[a:b, h].mean() < MIN_SEEN:
             continue
         hand = (seen[:, h], kp2d[:, h])
-        ends = dict.fromkeys([(a, b), loss or (a, b)])
-        fa = next(
-            (f for e, _ in ends if (f := _hand_at_end(e - 1, 1, F, *hand, T, size, K)) is not None),
-            None,
-        )
-        fb = next(
-            (f for _, e in ends if (f := _hand_at_end(e, -1, F, *hand, T, size, K)) is not None),
-            None,
-        )
+        ends = list(dict.fromkeys([(a, b), loss or (a, b)]))
+        fa = _first([_hand_at_end(e - 1, 1, F, *hand, T, size, K) for e, _ in ends])
+        fb = _first([_hand_at_end(e, -1, F, *hand, T, size, K) for _, e in ends])
         if fa is not None and fb is not None and (best is None or fa < best[1]):
             best = (h, fa)
     if best is None:
         return None
     poses = _carry_one(T, a - 1, b, seen[:, best[0]], kp2d[:, best[0]], K, up)
     return None if poses is None else (best[0], poses)
+
+
+def _first(frames: list[int | None]) -> int | None:
+    """The first of ``frames`` that is not None, or None."""
+    return next((f for f in frames if f is not None), None)
 
 
 def _misfits(valid: B, error_px: F64 | None) -> B:
@@ -296,14 +296,18 @@ def _weak(valid: B, inliers: F64 | None) -> B:
     return measured & (n < WEAK_SHARE * float(np.median(n[measured])))
 
 
-def _widen(a: int, b: int, valid: B, misfit: B) -> tuple[int, int]:
-    """The loss ``[a, b)`` with the misfit valid frames next to it (and the short losses
-    among them), on a side where a valid frame that fits (the carry's end) lies within
-    ``MAX_TRIM`` frames; else that side as is."""
-    F = len(valid)
+def _passable(valid: B, misfit: B) -> B:
+    """``(F,)`` the frames a widened loss may cross: misfits and losses under ``MIN_GAP``."""
     passable = misfit.copy()
     for x, y in true_runs(~valid):
         passable[x:y] |= y - x < MIN_GAP
+    return passable
+
+
+def _widen(a: int, b: int, valid: B, misfit: B, passable: B) -> tuple[int, int]:
+    """The loss ``[a, b)`` with the ``passable`` frames next to it, on a side where a valid
+    frame that fits (the carry's end) lies within ``MAX_TRIM`` frames; else that side as is."""
+    F = len(valid)
     start = a
     while start > 0 and a - start < MAX_TRIM and passable[start - 1]:
         start -= 1
