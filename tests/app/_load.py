@@ -73,6 +73,11 @@ OBSERVER_JS = """
   if (window.__r2) return;
   const r2 = { shown: [], inputs: [] };
   window.__r2 = r2;
+  // The images shown since the last input of frame f, or null before it had one.
+  r2.since = (f) => {
+    const inp = [...r2.inputs].reverse().find((i) => i.v === f);
+    return inp ? { t: inp.t, shown: r2.shown.filter((s) => s.t >= inp.t) } : null;
+  };
   const CELLS = %(cells)d;
   const canvas = document.createElement('canvas');
   const ctx = canvas.getContext('2d', { willReadFrequently: true });
@@ -134,21 +139,18 @@ OBSERVER_JS = """
 # asked for, so a scrub another client's overtook never shows); false until either.
 SHOWN_JS = """
 (f) => {
-  const r2 = window.__r2;
-  const inp = [...r2.inputs].reverse().find((i) => i.v === f);
-  if (!inp) return false;
-  const later = r2.shown.filter((s) => s.t >= inp.t);
-  const hit = later.find((s) => s.f === f);
-  if (hit) return Math.max(hit.t - inp.t, 0.001);
-  return later.filter((s) => s.f !== f).length >= 2 ? -1 : false;
+  const since = window.__r2.since(f);
+  if (!since) return false;
+  const hit = since.shown.find((s) => s.f === f);
+  if (hit) return Math.max(hit.t - since.t, 0.001);
+  return since.shown.filter((s) => s.f !== f).length >= 2 ? -1 : false;
 }
 """
 
 SHOWN_SINCE_JS = """
 (f) => {
-  const r2 = window.__r2;
-  const inp = [...r2.inputs].reverse().find((i) => i.v === f);
-  return inp ? r2.shown.filter((s) => s.t >= inp.t).map((s) => s.f) : [];
+  const since = window.__r2.since(f);
+  return since ? since.shown.map((s) => s.f) : [];
 }
 """
 
