@@ -28,7 +28,7 @@ from .hands import HandDetection, HandDetector
 from .video import VideoInfo, iter_frames
 
 F64 = npt.NDArray[np.float64]
-RAW_VERSION = "track-raw-11"  # 11: the focal length may be fitted on the table alone
+RAW_VERSION = "track-raw-12"  # 12: a small lost part is searched for on an upscaled frame
 CALIBRATION_FRAMES = 8
 BACK_MAX_MB = 200
 """Memory for the frames kept to track a part back from where it is found again (a longer

@@ -53,6 +53,7 @@ LK_WINDOW = (21, 21)
 LK_LEVELS = 3
 FB_MAX_PX = 1.0
 ROI_PX = 240
+SEARCH_UPSCALE_MAX = 1.5  # a full-frame search for a lost part small in the image, upscaled
 FLOW_KEEP_PX = 1.5
 JUMP_DEG = 8.0
 JUMP_FRAC = 0.15
@@ -176,6 +177,10 @@ class Tracker:
         self.sift = cv2.SIFT.create(
             nfeatures=self.settings.sift_features, contrastThreshold=SIFT_CONTRAST
         )
+        self.sift_search = cv2.SIFT.create(
+            nfeatures=int(self.settings.sift_features * SEARCH_UPSCALE_MAX**2),
+            contrastThreshold=SIFT_CONTRAST,
+        )
         self.sift_roi = cv2.SIFT.create(nfeatures=800, contrastThreshold=SIFT_CONTRAST)
         self.tracks = {p.index: _Track() for p in chosen}
         self._T_parent_child = {
@@ -290,7 +295,7 @@ class Tracker:
             self._adopt(i, fit, obs)
         missing = [i for i in missing if self._search_due(i)]
         if missing:
-            feats = detect_features(gray, self.sift)
+            feats = self._search_features(gray, missing)
             for i in missing:
                 self.tracks[i].searched = self.frame
             found = initialise_parts(feats, self.matcher, self.K, missing)
@@ -304,6 +309,37 @@ class Tracker:
                     self._adopt(i, fit, obs)
                 else:
                     self._seed_from_parent(gray, i, obs)
+
+    def _search_features(self, gray: npt.NDArray[np.uint8], parts: list[int]) -> Features:
+        """The frame's SIFT features for a full-frame search for ``parts``.
+
+        Upscaled, as an ROI is, when a part's last pose put it under ``ROI_PX`` across (at most
+        ``SEARCH_UPSCALE_MAX``: SIFT's time grows with the square): a small toy set down turned
+        by 60 deg gave 12 inliers at the frame's scale, the least a pose takes, and no search
+        of the 50 frames to the video's end found it; at 1.5 times it gave 20, and was found
+        again as the hand left it.
+        """
+        up = 1.0
+        for i in parts:
+            t = self.tracks[i]
+            side = self._side_px(self._hull[i], t.T) if t.T is not None else None
+            if side:
+                up = max(up, min(SEARCH_UPSCALE_MAX, ROI_PX / side))
+        if up == 1.0:
+            return detect_features(gray, self.sift)
+        big = np.asarray(cv2.resize(gray, None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC))
+        feats = detect_features(big.astype(np.uint8), self.sift_search)
+        return Features(feats.xy / np.float32(up), feats.descriptors)
+
+    def _side_px(self, points: F64, T: F64) -> float | None:
+        """The larger side in pixels of ``(M, 3)`` part points' image box at ``T``, or None
+        when fewer than three are in front of the camera."""
+        p = points @ T[:3, :3].T + T[:3, 3]
+        front = p[:, 2] > 1e-3
+        if front.sum() < 3:
+            return None
+        uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
+        return float(max(uv.max(axis=0) - uv.min(axis=0)))
 
     def _roi(
         self, gray: npt.NDArray[np.uint8], points: F64, T: F64, grow: float, min_front: int = 3

@@ -162,4 +162,6 @@ def test_pieces_the_demo_moves_only_with_their_parent_are_merged_into_it(
     # points give, which varies from one reconstruction to the next: on 14 of them (13 run
     # by hand, one in CI) this median ran 0.3-3.1 deg, and the 3.1 failed CI at a bound of
     # 3. The bound sits over that scatter; the track's accuracy is the benchmark's to measure.
+    # (Another CI run's 14 deg was the body never found again once set down, turned 60 deg,
+    # on the frame's own scale: the search for a small lost part is upscaled since.)
     assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 5.0

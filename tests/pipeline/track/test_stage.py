@@ -314,6 +314,39 @@ def test_a_part_lost_after_it_was_found_is_searched_for_on_a_back_off(toy: Works
     assert 8 <= searches <= 18, searches
 
 
+def test_a_lost_part_small_in_the_image_is_searched_for_on_an_upscaled_frame(
+    toy: Workspace,
+) -> None:
+    """The full-frame search for a lost part its last pose put under ``ROI_PX`` across runs
+    on the frame upscaled (as an ROI's crop is): the toy seen again at half its size is found
+    on more of its points than at the frame's own scale."""
+    import cv2
+
+    from pipeline.track._assets import demo_intrinsics, load_scene
+    from pipeline.track.follow import ROI_PX, SEARCH_UPSCALE_MAX, Tracker
+    from pipeline.track.initialise import detect_features, initialise_parts
+    from pipeline.track.video import iter_frames, probe_video
+
+    scene = load_scene(toy.assets_dir)
+    info = probe_video(toy.demo_path(toy.load()))
+    K = demo_intrinsics(scene, info.width, info.height, None)
+    tracker = Tracker(scene, K)
+    bgr = next(iter(iter_frames(info)))
+    gray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    T = tracker.step(gray, bgr)[0].T_cam_part
+    assert T is not None
+    side = tracker._side_px(tracker._hull[0], T)
+    assert side is not None and side < ROI_PX / SEARCH_UPSCALE_MAX  # small: upscaled 1.5 times
+    # The same view from twice as far: the frame shrunk by half about its centre.
+    h, w = gray.shape
+    far = np.full_like(gray, int(np.median(gray)))
+    far[h // 4 : h // 4 + h // 2, w // 4 : w // 4 + w // 2] = cv2.resize(gray, (w // 2, h // 2))
+    plain = initialise_parts(detect_features(far, tracker.sift), tracker.matcher, K, [0])
+    upscaled = initialise_parts(tracker._search_features(far, [0]), tracker.matcher, K, [0])
+    assert 0 in upscaled
+    assert upscaled[0].inliers > (plain[0].inliers if 0 in plain else 0) * 1.2
+
+
 def test_a_part_tracked_back_from_a_later_pose_agrees_with_the_forward_track(
     toy: Workspace,
 ) -> None:
