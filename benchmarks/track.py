@@ -18,7 +18,12 @@ examples at part scale 0.3, as a user would with the slider. The reconstructed w
 similarity that maps the reconstructed scan cameras onto the true ones, and
 each part's frame by its scan-time pose, before errors are taken.
 
-Usage: ``python benchmarks/track.py [--size small|full] [--tasks a,b] [--root DIR]``
+``--cached`` re-tracks the tasks a run left under ``--root`` as they stand (their scans and
+parts as that run split them) from their cached raw passes where those are still valid: an
+A/B of a change after the raw pass in a minute, not a fresh benchmark (its speed figures are
+the cached raw passes').
+
+Usage: ``python benchmarks/track.py [--size small|full] [--tasks a,b] [--root DIR [--cached]]``
 """
 
 from __future__ import annotations
@@ -253,7 +258,14 @@ def main() -> int:
     ap.add_argument(
         "--root", default=None, help="where the example tasks are built (default: a temp folder)"
     )
+    ap.add_argument(
+        "--cached",
+        action="store_true",
+        help="re-track the tasks under --root as they stand, from their cached raw passes",
+    )
     args = ap.parse_args()
+    if args.cached and not (args.root and Path(args.root).is_dir()):
+        ap.error("--cached re-tracks an earlier run's tasks: give that run's --root")
     os.environ.setdefault("MUJOCO_GL", "egl")
     from pipeline.synthetic import build_example
     from pipeline.track import run_track
@@ -264,13 +276,22 @@ def main() -> int:
     failed: list[str] = []
     source = ""
     for name in args.tasks.split(","):
-        ws = build_example(name, root / name, size=args.size)
-        source = _assets(ws, args.assets, args.parts)
+        if args.cached:
+            if not (root / name / "task.json").is_file():
+                print(f"{name:18s} not under {root}: skipped")
+                continue
+            ws = Workspace.open(root / name)
+            source = "the scans under --root, re-tracked from their cached raw passes"
+        else:
+            ws = build_example(name, root / name, size=args.size)
+            source = _assets(ws, args.assets, args.parts)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                if args.parts == "motion" and source == "pipeline.reconstruct":
+                if args.cached:
+                    run_track(ws)
+                elif args.parts == "motion" and source == "pipeline.reconstruct":
                     _, added, merged = split_by_motion(ws, use_cache=False)
                     if added:
                         print(f"{name:18s} split by motion: new part(s) {', '.join(added)}")
@@ -296,10 +317,14 @@ def main() -> int:
             else f"{c}:missing"
             for c, v in res["joints"].items()
         )
+        speed = (
+            f"stage {res['fps_stage']:.1f} fps"
+            if args.cached
+            else f"{res['fps']:.1f} fps ({res['fps_cpu']:.1f}/cpu-s; stage {res['fps_stage']:.1f})"
+        )
         print(
             f"{name:18s} rot med {res['rot_median']:.2f} p95 {res['rot_p95']:.2f} deg | trans med {res['trans_median_pct']:.2f}% | "
-            f"no pose {res['no_pose_pct']:.1f}% | {res['fps']:.1f} fps ({res['fps_cpu']:.1f}/cpu-s; "
-            f"stage {res['fps_stage']:.1f}) | "
+            f"no pose {res['no_pose_pct']:.1f}% | {speed} | "
             f"cam {res['camera_source']} K {res['K_source']} | {g} {j}",
             flush=True,
         )
@@ -366,6 +391,11 @@ def main() -> int:
         print(
             f"  hinge point error      {max(hinge):6.1f} mm    (revolute: the axis line from the true hinge)"
         )
+    if args.cached:
+        print(
+            f"  speed (wall, stage)    {fps_stage:6.1f} fps    (the stage after the cached raw pass; the raw pass not measured)"
+        )
+        return 0
     print(
         f"  speed (wall)           {fps:6.1f} fps    (target >= 10 on 2 cores, hands included; the raw pass; machine shared with other jobs)"
     )
