@@ -20,8 +20,8 @@ each part's frame by its scan-time pose, before errors are taken.
 
 ``--cached`` re-tracks the tasks a run left under ``--root`` as they stand (their scans and
 parts as that run split them) from their cached raw passes where those are still valid: an
-A/B of a change after the raw pass in a minute, not a fresh benchmark (its speed figures are
-the cached raw passes').
+A/B of a change after the raw pass in a minute, not a fresh benchmark (the raw pass's speed
+is not measured there; the stage's after it is).
 
 Usage: ``python benchmarks/track.py [--size small|full] [--tasks a,b] [--root DIR [--cached]]``
 """
