@@ -327,19 +327,27 @@ class Tracker:
                 up = max(up, min(SEARCH_UPSCALE_MAX, ROI_PX / side))
         if up == 1.0:
             return detect_features(gray, self.sift)
-        big = np.asarray(cv2.resize(gray, None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC))
-        feats = detect_features(big.astype(np.uint8), self.sift_search)
+        big = np.asarray(
+            cv2.resize(gray, None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC), np.uint8
+        )
+        feats = detect_features(big, self.sift_search)
         return Features(feats.xy / np.float32(up), feats.descriptors)
 
     def _side_px(self, points: F64, T: F64) -> float | None:
         """The larger side in pixels of ``(M, 3)`` part points' image box at ``T``, or None
         when fewer than three are in front of the camera."""
+        box = self._image_box(points, T, 3)
+        return None if box is None else float(max(box[1] - box[0]))
+
+    def _image_box(self, points: F64, T: F64, min_front: int) -> tuple[F64, F64] | None:
+        """The ``(2,)`` pixel corners ``(lo, hi)`` of ``(M, 3)`` part points' image at ``T``,
+        or None when fewer than ``min_front`` are in front of the camera."""
         p = points @ T[:3, :3].T + T[:3, 3]
         front = p[:, 2] > 1e-3
-        if front.sum() < 3:
+        if front.sum() < min_front:
             return None
         uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
-        return float(max(uv.max(axis=0) - uv.min(axis=0)))
+        return uv.min(axis=0), uv.max(axis=0)
 
     def _roi(
         self, gray: npt.NDArray[np.uint8], points: F64, T: F64, grow: float, min_front: int = 3
@@ -351,13 +359,11 @@ class Tracker:
             The crop, its ``(x0, y0)`` origin, its scale and the points' size in pixels, or
             None when out of view.
         """
-        p = points @ T[:3, :3].T + T[:3, 3]
-        front = p[:, 2] > 1e-3
-        if front.sum() < min_front:
+        box = self._image_box(points, T, min_front)
+        if box is None:
             return None
-        uv = (p[front] @ self.K.T)[:, :2] / p[front, 2:3]
         h, w = gray.shape
-        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        lo, hi = box
         side = float(max(hi - lo))
         margin = grow * side + 12
         x0, y0 = np.maximum(lo - margin, 0).astype(int)
