@@ -7,13 +7,17 @@ apart: the textured render mesh's visible vertices, projected at the pose,
 land on the part's colours in the frame when the pose is right and on the
 table or the hand when it is not. The score is the zero-mean normalised cross
 correlation of the vertex colours with the frame's colours under them, left
-out the hand's pixels (inside its MediaPipe keypoints' hull, or skin-coloured);
-a pose scoring well under the part's usual score is a drift.
+out the hand's pixels (inside its MediaPipe keypoints' hull, or skin-coloured
+where the frame differs from the still scene, :func:`still_scene`); a pose
+scoring well under the part's usual score is a drift.
 """
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
 
 import cv2
@@ -30,6 +34,9 @@ DRIFT_SHARE = 0.5  # a pose scoring under this share of the part's median score 
 RECOVER_SHARE = 0.75  # after a drift, a pose is right again at this share of the median score ...
 RECOVER_SAMPLES = 0.25  # ... on at least this share of the part's median samples
 HAND_MARGIN_PX = 8  # the hand's hull is grown by this much
+STILL_FRAMES = 5  # frames at each end of the demo whose median is the scene without the hand
+MOVED_DIFF = 30  # a pixel this far (0-255, in any channel) from both is not the still scene ...
+MOVED_GROW_PX = 2  # ... nor are this many pixels around it (a hand's blended edge)
 
 
 @dataclass(frozen=True)
@@ -80,9 +87,40 @@ def hand_mask(shape: tuple[int, int], hands_xy: F64) -> npt.NDArray[np.uint8]:
     return mask
 
 
-def usable_pixels(bgr: npt.NDArray[np.uint8], hand: npt.NDArray[np.uint8] | None = None) -> B:
-    """``(H, W)`` pixels a score may use: neither skin-coloured nor inside ``hand``."""
+def still_scene(frames: Iterable[npt.NDArray[np.uint8]]) -> npt.NDArray[np.uint8] | None:
+    """``(2, H, W, 3)`` the scene before the hand comes in and after it leaves: the per-pixel
+    medians of the first and of the last STILL_FRAMES frames (the demo camera is static), or
+    None for a video too short to have both. A pixel that matches either shows the still scene:
+    where a part stood at one end, the other shows the table.
+
+    Skin colour alone takes in a wooden table too: every table pixel was left out of the
+    scores, and a pose that put a faucet handle partly over the table scored on the rest of
+    it alone. One small scan's handle, at rest after the hand let go, matched 0.57 on 381
+    samples 18 deg short of its true angle, against 0.54 on the 826 the true one showed.
+    """
+    it = iter(frames)
+    first = list(islice(it, STILL_FRAMES))
+    last = deque(it, maxlen=STILL_FRAMES)
+    if len(first) < STILL_FRAMES or len(last) < STILL_FRAMES:
+        return None
+    return np.stack([np.median(np.stack(e), axis=0) for e in (first, last)]).astype(np.uint8)
+
+
+def usable_pixels(
+    bgr: npt.NDArray[np.uint8],
+    hand: npt.NDArray[np.uint8] | None = None,
+    still: npt.NDArray[np.uint8] | None = None,
+) -> B:
+    """``(H, W)`` pixels a score may use: not inside ``hand``, nor skin-coloured where the
+    frame differs from both ``still`` scenes (:func:`still_scene`; None: skin-coloured
+    anywhere)."""
     skin = cv2.inRange(cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb), SKIN_LO, SKIN_HI)
+    if still is not None:
+        lo, hi = np.zeros(3, np.uint8), np.full(3, MOVED_DIFF, np.uint8)
+        kept = [cv2.inRange(cv2.absdiff(bgr, scene), lo, hi) for scene in still]
+        grow = np.ones((2 * MOVED_GROW_PX + 1,) * 2, np.uint8)
+        moved = cv2.dilate(cv2.bitwise_not(cv2.bitwise_or(kept[0], kept[1])), grow)
+        skin = cv2.bitwise_and(skin, moved)
     if hand is not None:
         skin = cv2.bitwise_or(skin, hand)
     return skin == 0

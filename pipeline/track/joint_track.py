@@ -268,6 +268,7 @@ def track_on_joint(
     contact: npt.ArrayLike | None = None,
     ignore: B | None = None,
     T_cam_child: F64 | None = None,
+    still: npt.NDArray[np.uint8] | None = None,
 ) -> JointTrack | None:
     """Track a child along its revolute joint by its texture.
 
@@ -288,6 +289,8 @@ def track_on_joint(
         ignore: ``(F,)`` frames whose image is no evidence (marked bad by the user): their
             angles follow their neighbours'.
         T_cam_child: ``(F, 4, 4)`` the child's own (flow) track, or None.
+        still: :func:`.appearance.still_scene` of the video, or None (skin colour is then
+            left out of the scores everywhere).
 
     Returns:
         The track, or None when the joint is not revolute or the texture gives no verdict.
@@ -314,7 +317,7 @@ def track_on_joint(
 
         def view(f: int, bgr: npt.NDArray[np.uint8]) -> B:
             hand = hand_mask((bgr.shape[0], bgr.shape[1]), hands_xy[f]) if hands_xy.size else None
-            return usable_pixels(bgr, hand)
+            return usable_pixels(bgr, hand, still)
 
         def scores(
             f: int,

@@ -29,7 +29,15 @@ from ..task import Task, Workspace, inputs_digest, read_manifest, require_upstre
 from ._assets import PartModel, SceneModel, demo_intrinsics, load_scene
 from ._parallel import frame_pool, ordered_map
 from ._raw import RawTrack, raw_key, raw_pass
-from .appearance import Texture, drifted, hand_mask, load_texture, pose_scores, usable_pixels
+from .appearance import (
+    Texture,
+    drifted,
+    hand_mask,
+    load_texture,
+    pose_scores,
+    still_scene,
+    usable_pixels,
+)
 from .articulation import (
     SNAP_DEG,
     Joint,
@@ -138,8 +146,16 @@ def _meshes(scene: SceneModel) -> list[tuple[F64, npt.NDArray[np.int64]] | None]
     return out
 
 
-def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64) -> dict[int, B]:
-    """Per free part, ``(F,)`` measured frames whose pose fails the render-and-compare check.
+def _drift(
+    info: VideoInfo,
+    scene: SceneModel,
+    raw: RawTrack,
+    K: F64,
+    kp2d: F64,
+    still: npt.NDArray[np.uint8] | None,
+) -> dict[int, B]:
+    """Per free part, ``(F,)`` measured frames whose pose fails the render-and-compare check
+    (``still``: :func:`.appearance.still_scene`).
 
     A part on a parent is left out: moving out of its parent (a drawer opening) it shows
     surfaces the scan never saw, whose texture is no reference, and its joint holds it.
@@ -160,7 +176,7 @@ def _drift(info: VideoInfo, scene: SceneModel, raw: RawTrack, K: F64, kp2d: F64)
     def check(item: tuple[int, npt.NDArray[np.uint8]]) -> tuple[int, dict[int, tuple[float, int]]]:
         f, bgr = item
         hand = hand_mask((bgr.shape[0], bgr.shape[1]), kp2d[f]) if kp2d.size else None
-        usable = usable_pixels(bgr, hand)
+        usable = usable_pixels(bgr, hand, still)
         out: dict[int, tuple[float, int]] = {}
         for i in checked:
             if raw.measured[f, i]:
@@ -218,6 +234,7 @@ def _along_joint(
     T_pc_scan: F64,
     K: F64,
     kp2d: F64,
+    still: npt.NDArray[np.uint8] | None,
     bad: B | None,
 ) -> JointTrack | None:
     """The child tracked along its revolute joint by its texture, or None (see :mod:`.joint_track`);
@@ -231,7 +248,7 @@ def _along_joint(
     return track_on_joint(
         lambda: iter_frames(info), T_cam[:, parent.index], smoothed[parent.index].valid, joint,
         T_pc_scan, texture, K, kp2d, child.size, _contact(parent, child, T_pc_scan, texture), bad,
-        T_cam[:, child.index],
+        T_cam[:, child.index], still,
     )  # fmt: skip
 
 
@@ -505,7 +522,8 @@ def run_track(
     kp2d, metric, score = assign_hands(raw.detections(), hand_names, raw.hands_every, F)
     meshes = _meshes(scene)
     hulls = _hulls(meshes)
-    drift = _drift(info, scene, raw, K, kp2d)
+    backdrop = still_scene(iter_frames(info))
+    drift = _drift(info, scene, raw, K, kp2d, backdrop)
     sunk = _sunk(raw, scene, hulls)
     dropped: dict[int, B] = {}
     for masks in (drift, sunk):
@@ -617,8 +635,9 @@ def run_track(
         along = None
         if joint.type == "revolute" and child.index not in pins:
             along = _along_joint(
-                info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d, bad.get(child.index)
-            )
+                info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d, backdrop,
+                bad.get(child.index),
+            )  # fmt: skip
         if (
             joint.type == "revolute"
             and child.index not in pins
@@ -634,7 +653,8 @@ def run_track(
                     T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, h, w
                 )
                 tracks.append(_along_joint(
-                    info, scene, T_cam, smoothed, about, child, T_pc_scan, K, kp2d, bad.get(child.index)
+                    info, scene, T_cam, smoothed, about, child, T_pc_scan, K, kp2d, backdrop,
+                    bad.get(child.index),
                 ))  # fmt: skip
             along = most_explaining(tracks)
         if along is not None:

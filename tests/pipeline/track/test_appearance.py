@@ -19,6 +19,7 @@ from pipeline.track.appearance import (
     hand_mask,
     load_texture,
     pose_scores,
+    still_scene,
     texture_score,
     usable_pixels,
 )
@@ -102,6 +103,38 @@ def test_the_hand_is_left_out_and_a_hidden_part_gives_no_verdict() -> None:
     assert np.isnan(s) and n == 0
     # An unseen hand masks nothing.
     assert not hand_mask((480, 640), np.full((1, 21, 2), np.nan)).any()
+
+
+def test_a_skin_coloured_table_stays_in_the_scores_and_a_skin_coloured_hand_does_not() -> None:
+    rng = np.random.default_rng(2)
+    tex = _painted_square(rng)
+    table = np.clip(rng.normal([40, 70, 110], 12, (480, 640, 3)), 0, 255).astype(np.uint8)
+
+    def frame(x: float, hand: bool) -> np.ndarray:
+        img = _render(tex, _pose(x, 0.0, 0.5), rng)  # the brown table is skin-coloured
+        img[table_rows, :] = table[table_rows, :]  # the same table in every frame, but noisy
+        if hand:
+            cv2.circle(img, (450, 240), 40, (120, 160, 225), -1)  # a skin-coloured blob
+        return img
+
+    table_rows = slice(400, 480)
+    video = (
+        [frame(0.0, False)] * 5 + [frame(0.03, True) for _ in range(10)] + [frame(0.08, False)] * 5
+    )
+    still = still_scene(iter(video))
+    assert still is not None and still.shape == (2, 480, 640, 3)
+    mid = video[7]
+    without, with_still = usable_pixels(mid), usable_pixels(mid, None, still)
+    assert without[table_rows].mean() < 0.2  # skin colour alone takes the table out ...
+    assert with_still[table_rows].mean() > 0.95  # ... the still scene keeps it in
+    blob = np.zeros((480, 640), np.uint8)
+    cv2.circle(blob, (450, 240), 36, 255, -1)
+    assert not with_still[blob > 0].any()  # the hand, which came and went, is left out
+    # The square's own samples are usable either way.
+    s, n = pose_scores(mid, with_still, _pose(0.03, 0.0, 0.5)[None], tex, K)
+    assert s[0] > 0.9 and n[0] > 0.9 * len(tex.vertices)
+    # Too short a video to have a scene before and after the hand: None.
+    assert still_scene(iter(video[:8])) is None
 
 
 def test_on_a_real_scan_the_tracked_pose_beats_a_slid_one(staged_toy: Path) -> None:

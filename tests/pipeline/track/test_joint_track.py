@@ -9,12 +9,19 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.track.appearance import Texture, pose_scores, texture_score, usable_pixels
+from pipeline.track.appearance import (
+    Texture,
+    pose_scores,
+    still_scene,
+    texture_score,
+    usable_pixels,
+)
 from pipeline.track.articulation import Joint
 from pipeline.track.joint_track import JointTrack, most_explaining, track_on_joint
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 SKIN_BGR = (130, 160, 220)  # inside the tracker's skin range, like a hand
+WOOD_BGR = (40, 70, 110)  # a brown table, inside the skin range too
 
 
 def _lever(rng: np.random.Generator) -> Texture:
@@ -36,9 +43,10 @@ def _T(yaw: float, xyz: np.ndarray) -> np.ndarray:
     return T
 
 
-def _scene(seed: int) -> dict:
+def _scene(seed: int, wood: bool = False) -> dict:
     """A lever turned 50 deg about a hinge at its left end (the parent frame's z, the optical
-    axis), its far end under a skin-coloured "hand" while it turns."""
+    axis), its far end under a skin-coloured "hand" while it turns, on a grey table (noisy
+    from frame to frame) or a brown one (``wood``: skin-coloured, the same in every frame)."""
     rng = np.random.default_rng(seed)
     tex = _lever(rng)
     T_cam_parent = _T(0.0, np.array([0.0, 0.0, 0.5]))
@@ -47,7 +55,9 @@ def _scene(seed: int) -> dict:
     joint = Joint("revolute", np.array([0.0, 0.0, 1.0]), hinge, np.zeros(1), 0.0)
     angles = np.r_[np.zeros(12), np.linspace(0.0, np.radians(50), 24), np.full(14, np.radians(50))]
     F = len(angles)
-    table = np.clip(rng.normal([90, 110, 120], 10, (F, 480, 640, 3)), 0, 255).astype(np.uint8)
+    table = np.clip(rng.normal((90, 110, 120), 10, (F, 480, 640, 3)), 0, 255).astype(np.uint8)
+    if wood:
+        table[:] = np.clip(rng.normal(WOOD_BGR, 10, (480, 640, 3)), 0, 255).astype(np.uint8)
     truth = T_cam_parent[None] @ replace(joint, values=angles).motion(angles) @ T_pc_scan
     frames, hands = [], np.full((F, 1, 21, 2), np.nan)
     for f in range(F):
@@ -67,13 +77,15 @@ def _scene(seed: int) -> dict:
     )  # fmt: skip
 
 
-def _on_joint(s: dict, fitted: Joint, contact: np.ndarray | None = None) -> JointTrack | None:
+def _on_joint(
+    s: dict, fitted: Joint, contact: np.ndarray | None = None, still: np.ndarray | None = None
+) -> JointTrack | None:
     """:func:`track_on_joint` on scene ``s`` (its frames, lever and hand) from the flow's
     joint ``fitted``."""
     F = len(s["angles"])
     return track_on_joint(
         lambda: s["frames"], s["T_cam_parent"], np.ones(F, bool), fitted, s["T_pc_scan"],
-        s["tex"], K, s["hands"], 0.124, contact,
+        s["tex"], K, s["hands"], 0.124, contact, still=still,
     )  # fmt: skip
 
 
@@ -95,6 +107,35 @@ def test_the_hinge_and_the_angles_come_from_the_texture() -> None:
     here = np.linalg.norm(T[:, :3, 3] - s["truth"][:, :3, 3], axis=1)
     there = np.linalg.norm(flow[:, :3, 3] - s["truth"][:, :3, 3], axis=1)
     assert here.max() < 0.004 and np.all(here[20:] < there[20:])
+
+
+def test_on_a_wooden_table_the_still_scene_keeps_the_table_in_the_scores() -> None:
+    """Skin colour alone takes a brown table out of the scores: a lever turned short of its
+    true angle then scores on the samples near its hinge, which lie on the lever at any
+    angle, alone. The table, the same before the hand comes and after it goes, counts."""
+    s = _scene(5, wood=True)
+    F = len(s["angles"])
+    still = still_scene(iter(s["frames"]))
+    assert still is not None
+    # At rest after the turn, the lever 20 deg short of its angle: skin colour leaves it the
+    # 40% of its samples that lie on the lever; the still scene all of them, on the table too.
+    f = F - 1
+    poses = s["T_cam_parent"][f] @ s["joint"].motion(s["angles"][f] - np.radians([0.0, 20.0]))
+    poses = poses @ s["T_pc_scan"]
+    frame = s["frames"][f]
+    (true_skin, short_skin), n_skin = pose_scores(frame, usable_pixels(frame), poses, s["tex"], K)
+    (true_still, short_still), n_still = pose_scores(
+        frame, usable_pixels(frame, None, still), poses, s["tex"], K
+    )
+    assert n_still[1] > 1.3 * n_skin[1]  # the short lever's samples on the table count
+    assert short_still < 0.7 * short_skin and true_still > 0.9 and true_skin > 0.9
+    # And the angles come out right.
+    seed = s["angles"] + np.radians(s["rng"].normal(0, 3, F))
+    fitted = replace(s["joint"], origin=s["hinge"].copy(), values=seed)
+    out = _on_joint(s, fitted, s["hinge"], still)
+    assert out is not None
+    err = np.degrees(np.abs(out.joint.values - s["angles"]))
+    assert np.median(err) < 1.0 and err.max() < 2.0, err.round(2)  # the hinge 2 mm off
 
 
 def test_a_turn_the_flow_under_reads_is_followed_past_the_fits_range() -> None:
