@@ -55,9 +55,11 @@ def _scene(seed: int, wood: bool = False) -> dict:
     joint = Joint("revolute", np.array([0.0, 0.0, 1.0]), hinge, np.zeros(1), 0.0)
     angles = np.r_[np.zeros(12), np.linspace(0.0, np.radians(50), 24), np.full(14, np.radians(50))]
     F = len(angles)
-    table = np.clip(rng.normal((90, 110, 120), 10, (F, 480, 640, 3)), 0, 255).astype(np.uint8)
     if wood:
-        table[:] = np.clip(rng.normal(WOOD_BGR, 10, (480, 640, 3)), 0, 255).astype(np.uint8)
+        wooden = np.clip(rng.normal(WOOD_BGR, 10, (480, 640, 3)), 0, 255).astype(np.uint8)
+        table = np.broadcast_to(wooden, (F, *wooden.shape))
+    else:
+        table = np.clip(rng.normal([90, 110, 120], 10, (F, 480, 640, 3)), 0, 255).astype(np.uint8)
     truth = T_cam_parent[None] @ replace(joint, values=angles).motion(angles) @ T_pc_scan
     frames, hands = [], np.full((F, 1, 21, 2), np.nan)
     for f in range(F):
