@@ -15,7 +15,7 @@ import tempfile
 import threading
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import islice
 from pathlib import Path
 
@@ -647,15 +647,20 @@ def run_track(
             # Rotations measured under the hand can tilt the fitted axis past every hint:
             # the turns about the hints are tracked too, and the one the texture explains
             # best wins (two of six small faucet scans: the fit 39 and 63 deg off).
+            # Each hint is followed both ways: the tilted rotations' share about a hint can
+            # turn against the true turn (a small faucet's about the vertical: 20 deg one way
+            # where the handle turned 57 the other; followed both ways, 71 -> 2.4 deg p95, its
+            # stage 34 -> 53 s).
             tracks = [along]
             for h in hints:
                 about = revolute_about(
                     T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, h, w
                 )
-                tracks.append(_along_joint(
-                    info, scene, T_cam, smoothed, about, child, T_pc_scan, K, kp2d, backdrop,
-                    bad.get(child.index),
-                ))  # fmt: skip
+                for seed in (about, replace(about, values=-about.values)):
+                    tracks.append(_along_joint(
+                        info, scene, T_cam, smoothed, seed, child, T_pc_scan, K, kp2d, backdrop,
+                        bad.get(child.index),
+                    ))  # fmt: skip
             along = most_explaining(tracks)
         if along is not None:
             joint = along.joint

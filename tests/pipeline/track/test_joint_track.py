@@ -318,6 +318,26 @@ def test_of_joints_on_three_axes_the_true_one_explains_the_video_best() -> None:
     assert most_explaining([still]) is still
 
 
+def test_a_hint_seeded_the_wrong_way_is_followed_the_right_way_from_its_mirror() -> None:
+    """The share of tilted rotations about a hint can turn against the true turn (a small
+    faucet's: 20 deg one way about the vertical, the handle 57 deg the other). Seeded so, the
+    track misses the turn; seeded with the values negated, as the track stage also seeds
+    each hint, it follows it, and it explains the video best."""
+    s = _scene(2)
+    F = len(s["angles"])
+    wrong = -0.8 * s["angles"] + np.radians(s["rng"].normal(0, 2, F))
+    fitted = replace(s["joint"], origin=np.array([0.01, 0.01, 0.0]), values=wrong)
+    ahead, mirrored = _on_joint(s, fitted), _on_joint(s, replace(fitted, values=-wrong))
+    assert mirrored is not None and most_explaining([ahead, mirrored]) is mirrored
+
+    def err(t: JointTrack) -> np.ndarray:
+        values = t.joint.values * np.sign(t.joint.axis @ s["joint"].axis)
+        return np.degrees(np.abs(values - s["angles"]))
+
+    assert np.median(err(mirrored)) < 0.5 and err(mirrored).max() < 2.0, err(mirrored).round(2)
+    assert ahead is None or np.median(err(ahead)) > 5.0
+
+
 def test_the_angle_holds_the_flows_while_the_child_is_still_at_the_start() -> None:
     """Before the turn the lever shows with its colours washed out (the scan's texture
     matching it poorly, as on a small faucet scan), and a copy of it turned 40 deg about
