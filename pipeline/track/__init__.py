@@ -1,10 +1,17 @@
 """``r2r2r track``: 6-DoF part tracks, hands, grasp events and joints from the demo video."""
 
-from .articulation import Joint, constrain, fit_joint
+from .articulation import Joint, constrain, fit_joint, joint_values
 from .camera import CameraEstimate, estimate_camera
 from .carry import CarrySpan, carry_losses
 from .follow import Observation, Tracker, TrackerSettings
-from .hands import GraspEvent, HandDetection, HandDetector, nearest_part, onset_and_stop
+from .hands import (
+    GraspEvent,
+    HandDetection,
+    HandDetector,
+    course_onset_and_stop,
+    nearest_part,
+    onset_and_stop,
+)
 from .initialise import Features, Matcher, PoseFit, detect_features, initialise_parts, solve_pose
 from .joint_track import JointTrack, track_on_joint
 from .motion_split import MovingPiece, NothingMovesError, find_moving_pieces, split_by_motion
@@ -36,12 +43,14 @@ __all__ = [
     "carry_losses",
     "confidence",
     "constrain",
+    "course_onset_and_stop",
     "detect_features",
     "estimate_camera",
     "find_moving_pieces",
     "fit_joint",
     "initialise_parts",
     "iter_frames",
+    "joint_values",
     "low_confidence_segments",
     "nearest_part",
     "onset_and_stop",

@@ -404,3 +404,17 @@ def _median_cost(
 def constrain(T_cam_parent: F64, joint: Joint, T_parent_child_scan: F64) -> F64:
     """``(F, 4, 4)`` child poses that follow the fitted joint exactly."""
     return T_cam_parent @ joint.motion(joint.values) @ T_parent_child_scan
+
+
+def joint_values(
+    T_cam_parent: F64, T_cam_child: F64, T_parent_child_scan: F64, joint: Joint
+) -> F64:
+    """``(F,)`` the child's value along ``joint`` in each pair of poses: its parent-frame
+    rotation about a revolute axis (rad) or slide along a prismatic one (m), 0 at the scan
+    configuration; what :func:`constrain` turns back into the poses."""
+    M = _relative(T_cam_parent, T_cam_child, T_parent_child_scan)
+    if joint.type == "revolute":
+        return Rotation.from_matrix(M[:, :3, :3]).as_rotvec() @ joint.axis
+    if joint.type == "prismatic":
+        return M[:, :3, 3] @ joint.axis
+    return np.zeros(len(M))

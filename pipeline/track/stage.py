@@ -44,6 +44,7 @@ from .articulation import (
     box_axes,
     constrain,
     fit_joint,
+    joint_values,
     off_hints_deg,
     revolute_about,
 )
@@ -55,6 +56,7 @@ from .hands import (
     THUMB_TIP,
     GraspEvent,
     assign_hands,
+    course_onset_and_stop,
     lift_hands,
     nearest_part,
     onset_and_stop,
@@ -437,9 +439,15 @@ def _events_for_hand(
     T_world: F64,
     size: float,
     near: npt.NDArray[np.bool_] | None,
+    course: F64 | None = None,
 ) -> GraspEvent:
+    """The hand's grasp event on ``part``: its motion onset and stop, from ``course`` (its
+    joint values, see :func:`.hands.course_onset_and_stop`) where it has one that runs from
+    rest to rest; without motion, the frames the hand is ``near`` it."""
     F = len(T_world)
     motion = onset_and_stop(T_world, size)
+    if motion is not None and course is not None:
+        motion = course_onset_and_stop(course) or motion
     if motion is not None:
         g, r = motion
         return GraspEvent(hand, part, g, r, source)
@@ -775,6 +783,16 @@ def run_track(
     kp3d = np.einsum("ij,fhkj->fhki", cam.T_world_cam[:3, :3], kp3d_cam) + cam.T_world_cam[:3, 3]
     centroids = T_world[:, :, :3, 3]
     fallback = _fallback_parts(scene, T_world, T_cam, K, hand_names)
+    course = {  # each moving child's joint values, whose course gives its grasp events
+        c.index: joint_values(
+            T_cam[:, p.index],
+            T_cam[:, c.index],
+            np.linalg.inv(p.T_world_part_scan) @ c.T_world_part_scan,
+            j,
+        )
+        for p, c, j in joints
+        if j.type != "fixed"
+    }
     events: list[GraspEvent] = []
     hand_source: dict[str, str] = {}
     for h, hand in enumerate(hand_names):
@@ -787,7 +805,13 @@ def run_track(
             near = seen & (d < 0.5 * scene.parts[part].size + 0.03)
             events.append(
                 _events_for_hand(
-                    hand, part, "hands", T_world[:, part], scene.parts[part].size, near
+                    hand,
+                    part,
+                    "hands",
+                    T_world[:, part],
+                    scene.parts[part].size,
+                    near,
+                    course.get(part),
                 )
             )
             hand_source[hand] = "hands"
@@ -799,7 +823,13 @@ def run_track(
             )
             events.append(
                 _events_for_hand(
-                    hand, part, "motion", T_world[:, part], scene.parts[part].size, None
+                    hand,
+                    part,
+                    "motion",
+                    T_world[:, part],
+                    scene.parts[part].size,
+                    None,
+                    course.get(part),
                 )
             )
             hand_source[hand] = "motion"

@@ -17,6 +17,7 @@ from pipeline.track.articulation import (
     box_axes,
     constrain,
     fit_joint,
+    joint_values,
     off_hints_deg,
 )
 
@@ -84,6 +85,28 @@ def test_prismatic_and_constrain() -> None:
         np.abs(fixed[:, :3, 3] - T_cam_child[:, :3, 3]).max()
         < np.abs(noisy[:, :3, 3] - T_cam_child[:, :3, 3]).max()
     )
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    axis=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(
+        lambda a: np.linalg.norm(a) > 0.3
+    ),
+    kind=st.sampled_from(["revolute", "prismatic"]),
+    seed=st.integers(0, 1000),
+)
+def test_joint_values_read_back_what_constrain_poses(
+    axis: tuple[float, float, float], kind: str, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    T_cp, T_pc_scan = _setup(rng)
+    a = np.asarray(axis) / np.linalg.norm(axis)
+    reach = 3.0 if kind == "revolute" else 0.3  # rad (under pi) or m
+    values = rng.uniform(-reach, reach, 25)
+    joint = Joint(kind, a, np.array([0.1, 0.0, 0.25]), values, 0.0)  # pyright: ignore[reportArgumentType]
+    parents = np.repeat(T_cp[None], 25, axis=0)
+    back = joint_values(parents, constrain(parents, joint, T_pc_scan), T_pc_scan, joint)
+    assert np.allclose(back, values, atol=1e-9)
 
 
 def test_no_relative_motion_is_fixed() -> None:

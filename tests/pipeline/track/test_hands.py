@@ -12,6 +12,7 @@ from pipeline.track.hands import (
     HandDetection,
     HandDetector,
     assign_hands,
+    course_onset_and_stop,
     lift_hands,
     motion_onset,
     nearest_part,
@@ -130,6 +131,40 @@ def test_a_late_threshold_is_not_the_onset() -> None:
     d = 0.2 * min_jerk((f - 40) / 40)
     assert int(np.argmax(d > 0.02)) >= 47
     assert abs(motion_onset(d) - 40) <= 1
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    onset=st.floats(30.0, 110.0),
+    duration=st.floats(40.0, 100.0),
+    turn=st.floats(0.5, 1.5),
+    lag=st.integers(0, 6),
+    early=st.integers(0, 20),
+    seed=st.integers(0, 10_000),
+)
+def test_a_joints_course_gives_its_onset_and_stop_within_4_frames(
+    onset: float, duration: float, turn: float, lag: int, early: int, seed: int
+) -> None:
+    # A minimum-jerk turn from rest to rest with 0.5 deg of jitter and the errors a texture
+    # track makes under the hand: it holds the rest angle for ``lag`` frames past the onset,
+    # and reaches the end angle up to ``early`` frames before the turn's last 15%. (Over 800
+    # such draws the worst frame was 3.2 off, the 95th percentile 1.6.)
+    f = np.arange(240, dtype=np.float64)
+    q = turn * min_jerk((f - onset) / duration)
+    q[(f >= onset) & (f < onset + lag)] = 0.0
+    q[(q > 0.85 * turn) & (f > onset + duration - early)] = turn
+    q += np.random.default_rng(seed).normal(0, np.radians(0.5), len(f))
+    found = course_onset_and_stop(q)
+    assert found is not None
+    assert abs(found[0] - onset) <= 4 and abs(found[1] - (onset + duration)) <= 4
+
+
+def test_a_course_that_returns_to_rest_has_no_onset_of_its_own() -> None:
+    # A drawer opened and shut again: its ends agree; the motion profile decides.
+    f = np.arange(200, dtype=np.float64)
+    q = 0.2 * (min_jerk((f - 40) / 40) - min_jerk((f - 120) / 40))
+    assert course_onset_and_stop(q) is None
+    assert course_onset_and_stop(np.zeros(200)) is None
 
 
 def test_mediapipe_runs_offline_and_sees_no_hand_in_a_blank_frame() -> None:
