@@ -48,7 +48,8 @@ SEARCH_FRAMES = 6  # turned frames the hinge search runs on: the clearest of as 
 CHECK_FRAMES = 30  # frames (evenly spread) on which the hinge candidates are compared ...
 CHECK_STEP_DEG = 3.0  # ... over an angle grid this fine
 HINGE_GRID = 19  # hinge points per side of the first grid around the child (1 cm apart) ...
-HINGE_REACH = 0.5  # ... which spans this share of the child's size either way
+HINGE_REACH = 0.5  # ... which spans this share of the child's size either way, ...
+HINGE_OFF_CHILD = 0.1  # ... at most this share of it from the child, seen along the axis
 HINGE_STARTS = 3  # the best candidates refined by a pattern search ...
 HINGE_TOL_M = 0.002  # ... down to this step
 SEARCH_SPAN_DEG = 40.0  # in the hinge search, angles this far either side of the fit's
@@ -412,7 +413,17 @@ def track_on_joint(
                 if contact is not None
                 else []
             )
-            hinges = priors + [c + u * e1 + v * e2 for u in ticks for v in ticks] + near
+            # A hinge lies on the child or at its edge: seen along the axis, nodes further
+            # from the child's points than HINGE_OFF_CHILD of its size are left out. A third
+            # of the faucet handle's nodes are kept; its stage ran 15-30% faster on eleven
+            # scans, with the same figures.
+            from scipy.spatial import KDTree
+
+            pts = rank_tex.vertices @ T_parent_child_scan[:3, :3].T + T_parent_child_scan[:3, 3]
+            flat = np.c_[(pts - c) @ e1, (pts - c) @ e2]
+            uv = np.array([(u, v) for u in ticks for v in ticks])
+            close = KDTree(flat).query(uv)[0] <= HINGE_OFF_CHILD * size
+            hinges = priors + [c + u * e1 + v * e2 for u, v in uv[close]] + near
             # Ranked on half the texture points first, the best RANK_KEPT again on all of them:
             # the joint track took 20-30% less time (back to back on one scan; 27% over nine
             # faucet scans), with the same figures on eight (the ninth's hinge 2 mm further
