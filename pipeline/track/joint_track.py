@@ -158,6 +158,11 @@ def _clear_share(usable: B, T_cam_child0: F64, K: F64, size: float) -> float:
     return float(usable[y0:y1, x0:x1].mean()) if x1 > x0 and y1 > y0 else 0.0
 
 
+def _point_key(q: F64) -> tuple[int, ...]:
+    """``q`` (m) to the micrometre, as a key for points scored once."""
+    return tuple(np.round(np.asarray(q) / 1e-6).astype(int).tolist())
+
+
 def _pattern_search(
     total: Callable[[F64], float], start: F64, value: float, e1: F64, e2: F64, step: float
 ) -> tuple[float, F64]:
@@ -374,13 +379,20 @@ def track_on_joint(
         # hand hides: under the hand the true pose shows a quarter of the child, and a
         # discount had a hinge 8-9 cm off win on two faucet scans, whose poses swing the
         # child out from under the hand onto pixels that match it worse.
+        # The pattern searches come back to points scored before (the one each step left,
+        # the ones a search from a nearby start passed): each hinge is scored once.
+        totals: dict[tuple[bool, tuple[int, ...]], float] = {}
+
         def total(origin: F64, few: bool = False) -> float:
             def best(k: int) -> float:
                 _, f, bgr, usable = held[k]
                 s = scores(f, bgr, usable, origin, seed[f] + offsets, few)[0]
                 return float(np.nanmax(s)) if np.isfinite(s).any() else 0.0
 
-            return sum(pool.map(best, sorted(held)))
+            key = (few, _point_key(origin))
+            if key not in totals:
+                totals[key] = sum(pool.map(best, sorted(held)))
+            return totals[key]
 
         lo = float(seed[ok].min()) - np.radians(MARGIN_DEG)
         hi = float(seed[ok].max()) + np.radians(MARGIN_DEG)
@@ -441,7 +453,8 @@ def track_on_joint(
             found = [
                 _pattern_search(total, hinges[i], value[i], e1, e2, spacing / 2)[1] for i in starts
             ]
-            origin = max([*found, *priors], key=explained)
+            unique = {_point_key(q): q for q in [*found, *priors]}  # searches that met
+            origin = max(unique.values(), key=explained)
 
         # 2. The angle per frame, over a grid spanning the fit's range, by dynamic programming.
         # The grid holds 0 (the scan's configuration) exactly.
