@@ -7,9 +7,9 @@ part is that close in the image, else by PnP of MediaPipe's metric hand
 landmarks; the other keypoints keep MediaPipe's relative depths. The grasped
 part per hand is the paper's rule: the smallest aggregate distance from the
 index and thumb tips (keypoints 8 and 4) to the part centroids over the demo.
-Grasp and release are the grasped part's motion onset and stop, limited to
-the frames the hand is near it. Without any hand detection the moving part
-is taken as grasped and its motion gives the frames; the result says which.
+Grasp and release are the grasped part's motion onset and stop (of its joint
+value's course, for a part on a joint). Without any hand detection the moving
+part is taken as grasped and its motion gives the frames; the result says which.
 """
 
 from __future__ import annotations

@@ -657,8 +657,8 @@ def run_track(
             # best wins (two of six small faucet scans: the fit 39 and 63 deg off).
             # Each hint is followed both ways: the tilted rotations' share about a hint can
             # turn against the true turn (a small faucet's about the vertical: 20 deg one way
-            # where the handle turned 57 the other; followed both ways, 71 -> 2.4 deg p95, its
-            # stage 34 -> 53 s).
+            # where the handle turned 57 the other; followed both ways, 71 -> 2.4 deg p95, for
+            # 55% more time on the two scans of eleven that come this way).
             tracks = [along]
             for h in hints:
                 about = revolute_about(
