@@ -21,6 +21,10 @@ from pipeline.track.articulation import (
     off_hints_deg,
 )
 
+AXES = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(
+    lambda a: np.linalg.norm(a) > 0.3
+)  # axis directions, not too short to normalise
+
 
 def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     T = np.eye(4)
@@ -38,9 +42,7 @@ def _setup(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 @settings(max_examples=20, deadline=None)
 @given(
-    axis=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(
-        lambda a: np.linalg.norm(a) > 0.3
-    ),
+    axis=AXES,
     sweep=st.floats(0.3, 1.5),
     seed=st.integers(0, 1000),
 )
@@ -89,9 +91,7 @@ def test_prismatic_and_constrain() -> None:
 
 @settings(max_examples=30, deadline=None)
 @given(
-    axis=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(
-        lambda a: np.linalg.norm(a) > 0.3
-    ),
+    axis=AXES,
     kind=st.sampled_from(["revolute", "prismatic"]),
     seed=st.integers(0, 1000),
 )
