@@ -147,8 +147,8 @@ def test_a_joints_course_gives_its_onset_and_stop_within_4_frames(
 ) -> None:
     # A minimum-jerk turn from rest to rest with 0.5 deg of jitter and the errors a texture
     # track makes under the hand: it holds the rest angle for ``lag`` frames past the onset,
-    # and reaches the end angle up to ``early`` frames before the turn's last 15%. (Over 800
-    # such draws the worst frame was 3.2 off, the 95th percentile 1.6.)
+    # and in the turn's last ``early`` frames it jumps to the end angle once past 85% of it.
+    # (Over 800 such draws the worst frame was 3.2 off, the 95th percentile 1.6.)
     f = np.arange(240, dtype=np.float64)
     q = turn * min_jerk((f - onset) / duration)
     q[(f >= onset) & (f < onset + lag)] = 0.0
