@@ -15,6 +15,7 @@ import tempfile
 import threading
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from itertools import islice
 from pathlib import Path
@@ -226,31 +227,29 @@ def _sunk(raw: RawTrack, scene: SceneModel, hulls: list[F64]) -> dict[int, B]:
     return out
 
 
-def _along_joint(
+def _joint_follower(
     info: VideoInfo,
     scene: SceneModel,
     T_cam: F64,
     smoothed: list[SmoothedTrack],
-    joint: Joint,
     child: PartModel,
     T_pc_scan: F64,
     K: F64,
     kp2d: F64,
     still: npt.NDArray[np.uint8] | None,
     bad: B | None,
-) -> JointTrack | None:
-    """The child tracked along its revolute joint by its texture, or None (see :mod:`.joint_track`);
-    frames marked ``bad`` are no evidence."""
-    if child.render_path is None or child.parent is None:
-        return None
-    texture = load_texture(child.render_path)
-    if texture is None:
-        return None
+) -> Callable[[Joint], JointTrack | None]:
+    """A function tracking the child along a revolute joint by its texture, or giving None
+    (see :mod:`.joint_track`); frames marked ``bad`` are no evidence. Its texture and its
+    contact with the parent are read once, for every joint it is tried on."""
+    texture = load_texture(child.render_path) if child.render_path is not None else None
+    if texture is None or child.parent is None:
+        return lambda joint: None
     parent = scene.parts[child.parent]
-    return track_on_joint(
+    contact = _contact(parent, child, T_pc_scan, texture)
+    return lambda joint: track_on_joint(
         lambda: iter_frames(info), T_cam[:, parent.index], smoothed[parent.index].valid, joint,
-        T_pc_scan, texture, K, kp2d, child.size, _contact(parent, child, T_pc_scan, texture), bad,
-        T_cam[:, child.index], still,
+        T_pc_scan, texture, K, kp2d, child.size, contact, bad, T_cam[:, child.index], still,
     )  # fmt: skip
 
 
@@ -642,34 +641,26 @@ def run_track(
         joint = fit_joint(T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, w, hints)
         along = None
         if joint.type == "revolute" and child.index not in pins:
-            along = _along_joint(
-                info, scene, T_cam, smoothed, joint, child, T_pc_scan, K, kp2d, backdrop,
+            follow = _joint_follower(
+                info, scene, T_cam, smoothed, child, T_pc_scan, K, kp2d, backdrop,
                 bad.get(child.index),
             )  # fmt: skip
-        if (
-            joint.type == "revolute"
-            and child.index not in pins
-            and hints is not None
-            and off_hints_deg(joint.axis, hints) > SNAP_DEG
-        ):
-            # Rotations measured under the hand can tilt the fitted axis past every hint:
-            # the turns about the hints are tracked too, and the one the texture explains
-            # best wins (two of six small faucet scans: the fit 39 and 63 deg off).
-            # Each hint is followed both ways: the tilted rotations' share about a hint can
-            # turn against the true turn (a small faucet's about the vertical: 20 deg one way
-            # where the handle turned 57 the other; followed both ways, 71 -> 2.4 deg p95, for
-            # 55% more time on the two scans of eleven that come this way).
-            tracks = [along]
-            for h in hints:
-                about = revolute_about(
-                    T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, h, w
-                )
-                for seed in (about, replace(about, values=-about.values)):
-                    tracks.append(_along_joint(
-                        info, scene, T_cam, smoothed, seed, child, T_pc_scan, K, kp2d, backdrop,
-                        bad.get(child.index),
-                    ))  # fmt: skip
-            along = most_explaining(tracks)
+            along = follow(joint)
+            if hints is not None and off_hints_deg(joint.axis, hints) > SNAP_DEG:
+                # Rotations measured under the hand can tilt the fitted axis past every hint:
+                # the turns about the hints are tracked too, and the one the texture explains
+                # best wins (two of six small faucet scans: the fit 39 and 63 deg off). Each
+                # hint is followed both ways: the tilted rotations' share about a hint can turn
+                # against the true turn (a small faucet's about the vertical: 20 deg one way
+                # where the handle turned 57 the other; followed both ways, 71 -> 2.4 deg p95,
+                # for 55% more time on the two scans of eleven that come this way).
+                tracks = [along]
+                for h in hints:
+                    about = revolute_about(
+                        T_cam[:, parent.index], T_cam[:, child.index], T_pc_scan, h, w
+                    )
+                    tracks += [follow(about), follow(replace(about, values=-about.values))]
+                along = most_explaining(tracks)
         if along is not None:
             joint = along.joint
             on_joint[child.index] = along
