@@ -10,7 +10,10 @@ from every third scan view (object pixels), views held out of the textures (they
 still count for the cameras and the geometry); the figure is the plain PSNR, and
 beside it the exposure-matched PSNR (each held-out photo's own exposure, which the
 examples jitter by up to 15%, fitted out by three gains) says how much of the miss
-is the photo's exposure rather than the texture. Real capture
+is the photo's exposure rather than the texture, and the PSNR of the same bake on
+the exact meshes seen by the true cameras says what an exact surface would reach
+(the examples' headlight shades a surface by how squarely each photo faces it, which
+no single texture can follow). Real capture
 (``../shared/data/co3d_apple``): registered images and rotation error.
 """
 
@@ -46,7 +49,13 @@ from pipeline.reconstruct.evaluate import (  # noqa: E402
     load_gt_meshes,
     psnr,
 )
-from pipeline.reconstruct.meshes import render_views  # noqa: E402
+from pipeline.reconstruct.exposure import normalised, view_gains  # noqa: E402
+from pipeline.reconstruct.meshes import (  # noqa: E402
+    View,
+    bake_texture,
+    render_views,
+    texture_size,
+)
 from pipeline.task import Task, Workspace  # noqa: E402
 
 CO3D = ROOT.parent / "shared" / "data" / "co3d_apple"
@@ -63,6 +72,55 @@ def _cams(assets: Path) -> tuple[list[str], dict[str, np.ndarray], dict[str, np.
     return [im["file"] for im in doc["images"]], T, K
 
 
+def _true_parts(ws: Workspace) -> list[tuple[trimesh.Trimesh, np.ndarray]]:
+    """Each true part mesh (its own frame, with its texture) and its ``(4, 4) T_world_part`` in the scan."""
+    scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
+    out = []
+    for p in scene["parts"]:
+        m = trimesh.load(ws.ground_truth_dir / p["mesh"], force="mesh", process=False)
+        assert isinstance(m, trimesh.Trimesh)
+        out.append((m, as_matrix(np.asarray(p["T_world_part_scan"]))))
+    return out
+
+
+def _exact_bake(
+    ws: Workspace, views: list[View]
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The exact meshes (true world frame) with textures baked the stage's way from ``views``.
+
+    ``views`` carry the true cameras. Rendered from the held-out photos, these give the
+    PSNR the stage would reach were its surface and cameras exact: what is left of the
+    miss then is the examples' view-dependent shading and each photo's own exposure.
+    """
+    import open3d as o3d
+    import xatlas
+
+    parts = []
+    for m, Tp in _true_parts(ws):
+        v = np.asarray(m.vertices) @ Tp[:3, :3].T + Tp[:3, 3]
+        vmap, idx, uv = xatlas.parametrize(v.astype(np.float32), np.asarray(m.faces, np.uint32))
+        parts.append((v[np.asarray(vmap, np.int64)], np.asarray(idx, np.int64), np.asarray(uv)))
+    table = np.array([[-2.0, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]])
+    verts = np.concatenate([v for v, _, _ in parts] + [table])
+    offsets = np.cumsum([0] + [len(v) for v, _, _ in parts])
+    faces = np.concatenate(
+        [f + o for (_, f, _), o in zip(parts, offsets[:-1], strict=True)]
+        + [np.array([[0, 1, 2], [0, 2, 3]]) + offsets[-1]]
+    )
+    occluders = o3d.t.geometry.RaycastingScene()
+    occluders.add_triangles(
+        o3d.core.Tensor(verts.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32))
+    )
+    whole = trimesh.Trimesh(verts[: offsets[-1]], faces[:-2], process=False)
+    gains = view_gains(
+        np.asarray(whole.vertices), np.asarray(whole.vertex_normals), views, occluders
+    )
+    views = normalised(views, gains)
+    # The texture side the stage gives a part at the task's triangle budget.
+    size = texture_size(ws.load().reconstruct.render_triangles)
+    return [(v, f, uv, bake_texture(v, f, uv, views, occluders, size)) for v, f, uv in parts]
+
+
 def synthetic(name: str, size: str) -> dict[str, float]:
     from pipeline.synthetic import build_example
 
@@ -72,7 +130,10 @@ def synthetic(name: str, size: str) -> dict[str, float]:
         shutil.copytree(
             src.root,
             tmp / "t",
-            ignore=shutil.ignore_patterns("assets", "dataset", "plans", "track"),
+            # The example's own geometry cache (left by `make demo`) would skip SfM and the stereo.
+            ignore=shutil.ignore_patterns(
+                "assets", "dataset", "plans", "track", "reconstruct_geometry.npz"
+            ),
         )
         ws = Workspace.open(tmp / "t")
         # Every third photo is held out of the textures and is where they are judged.
@@ -115,12 +176,8 @@ def synthetic(name: str, size: str) -> dict[str, float]:
 
         # Reference: the exact meshes with their exact albedo textures, seen by the true cameras.
         # The renders are lit (shading, highlights), so even this stays far from the photos.
-        scene = json.loads((ws.ground_truth_dir / "scene.json").read_text())
         gt_meshes = []
-        for p in scene["parts"]:
-            m = trimesh.load(ws.ground_truth_dir / p["mesh"], force="mesh", process=False)
-            assert isinstance(m, trimesh.Trimesh)
-            Tp = as_matrix(np.asarray(p["T_world_part_scan"]))
+        for m, Tp in _true_parts(ws):
             guv = np.asarray(m.visual.uv)  # type: ignore[union-attr]
             gtex = np.asarray(m.visual.material.image.convert("RGB"))  # type: ignore[union-attr]
             gv = np.asarray(m.vertices) @ Tp[:3, :3].T + Tp[:3, 3]
@@ -139,14 +196,27 @@ def synthetic(name: str, size: str) -> dict[str, float]:
                 seen |= mask
             return out, seen
 
-        scores, matched, gt_scores = [], [], []
+        def photo_of(n: str) -> np.ndarray:
+            return cv2.cvtColor(cv2.imread(str(ws.scan_path() / n)), cv2.COLOR_BGR2RGB)
+
+        exact = _exact_bake(
+            ws,
+            [
+                View(image=photo_of(n), K=Kgt, T_cam_world=np.linalg.inv(gtT[n]))
+                for n in sorted(gtT)
+                if n not in held
+            ],
+        )
+        scores, matched, gt_scores, exact_scores = [], [], [], []
         for n in [n for n in reg if n in held]:
-            photo = cv2.cvtColor(cv2.imread(str(ws.scan_path() / n)), cv2.COLOR_BGR2RGB)
+            photo = photo_of(n)
             img, mask = composite(world_meshes, K[n], np.linalg.inv(T[n]), photo.shape)
             scores.append(psnr(img, photo, mask))
             matched.append(exposure_matched_psnr(img, photo, mask))
             img, mask = composite(gt_meshes, Kgt, np.linalg.inv(gtT[n]), photo.shape)
             gt_scores.append(psnr(img, photo, mask))
+            img, mask = composite(exact, Kgt, np.linalg.inv(gtT[n]), photo.shape)
+            exact_scores.append(psnr(img, photo, mask))
         return {
             "registered": len(reg) / len(names),
             "rot_med_deg": float(np.median(errs)),
@@ -154,6 +224,7 @@ def synthetic(name: str, size: str) -> dict[str, float]:
             "psnr_db": float(np.nanmedian(scores)),
             "psnr_matched_db": float(np.nanmedian(matched)),
             "gt_psnr_db": float(np.nanmedian(gt_scores)),
+            "exact_bake_psnr_db": float(np.nanmedian(exact_scores)),
             "parts": float(len(res.parts)),
             "gt_parts": float(len(meshes)),
             "seconds": seconds,
@@ -208,7 +279,8 @@ def main() -> int:
         print(
             f"{name:18s} registered {r['registered']:.0%} (>=95%)  rot median {r['rot_med_deg']:.2f} deg (<=1)  "
             f"chamfer {r['chamfer_rel']:.2%} of diag (<=2%)  PSNR {r['psnr_db']:.1f} dB (>=22; exact mesh+albedo "
-            f"{r['gt_psnr_db']:.1f}; exposure-matched {r['psnr_matched_db']:.1f})  "
+            f"{r['gt_psnr_db']:.1f}; exact mesh+same bake {r['exact_bake_psnr_db']:.1f}; "
+            f"exposure-matched {r['psnr_matched_db']:.1f})  "
             f"parts {r['parts']:.0f} (gt {r['gt_parts']:.0f})  {r['seconds']:.0f}s"
         )
     if not args.no_co3d and CO3D.is_dir():
