@@ -47,7 +47,11 @@ MIN_PRISMATIC_M = 0.01
 SNAP_DEG = 35.0
 """A fitted axis within this of an axis hint may be replaced by it."""
 SNAP_COST = 1.5
-"""... when the hint's median misfit is at most this times the fit's (plus 2 mm)."""
+"""... when the hint's median misfit is at most this times the fit's, plus 2 mm ..."""
+SNAP_TILT_DEG = 3.0
+"""... plus what an axis this far off (the issue's joint-axis target) misses on the typical
+frame (the child's median displacement): a long slide measured a few degrees tilted misfits
+its true axis by more than 2 mm."""
 OFF_SCAN_DEG = 3.0
 """A child turned further than this off its scan configuration ..."""
 OFF_SCAN_FRAC = 0.03
@@ -329,7 +333,11 @@ def _snapped(
     else:
         hinted = _prismatic(M, c, w, axis, rays)
     cost = _median_cost(joint, M, c, good, scale, rays)
-    if _median_cost(hinted, M, c, good, scale, rays) > SNAP_COST * cost + 2e-3:
+    # A small scan's drawer, slid 15 cm, measured 7 deg tilted down as it opened: the edge
+    # missed by 4.9 mm, the tilted fit by 1.8 (8.7 deg off the true axis).
+    moved = np.linalg.norm(M[good, :3, :3] @ c + M[good, :3, 3] - c, axis=1)
+    slack = 2e-3 + np.sin(np.radians(SNAP_TILT_DEG)) * float(np.median(moved))
+    if _median_cost(hinted, M, c, good, scale, rays) > SNAP_COST * cost + slack:
         return joint
     return replace(hinted, axis_source="hint")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -163,6 +164,28 @@ def test_a_depth_biased_slide_snaps_to_the_parents_edge(yaw: float, seed: int) -
     along = abs(rays.mean(axis=0) @ (parents[0, :3, :3] @ edges[0]))
     assert abs(hinted.range[1] - 0.2) < 0.01 + 0.04 * along
     assert hinted.residual < 0.003  # across the camera's rays the slide is explained
+
+
+@pytest.mark.parametrize(("tilt_deg", "snapped"), [(3.0, True), (10.0, False)])
+def test_a_long_slide_a_few_degrees_off_an_edge_snaps_to_it(tilt_deg: float, snapped: bool) -> None:
+    """A drawer slid 15 cm whose track slides a few degrees off the cabinet's edge, across the
+    camera's rays (it looks down the parent's z): within SNAP_TILT_DEG or so the edge wins, its
+    misfit under what such a tilt misses; 10 deg off it is a different axis and is kept."""
+    vertices, edges = _box(0.5)
+    rng = np.random.default_rng(7)
+    T_cp = _T(np.eye(3), np.array([0.05, -0.02, 0.7]))
+    T_pc_scan = _T(np.eye(3), np.array([0.1, 0.02, 0.2]))
+    t = np.radians(tilt_deg)
+    slide = np.cos(t) * edges[0] + np.sin(t) * edges[1]
+    values = np.r_[np.zeros(20), np.linspace(0.0, 0.15, 40), np.full(20, 0.15)]
+    children = T_cp[None] @ np.stack([_T(np.eye(3), v * slide) for v in values]) @ T_pc_scan
+    children[:, :3, 3] += rng.normal(0, 3e-4, (len(values), 3))
+    parents = np.repeat(T_cp[None], len(values), axis=0)
+    joint = fit_joint(parents, children, T_pc_scan, axis_hints=box_axes(vertices, np.eye(3)))
+    assert joint.type == "prismatic"
+    assert (joint.axis_source == "hint") == snapped
+    target = edges[0] if snapped else slide
+    assert np.degrees(np.arccos(min(1.0, abs(joint.axis @ target)))) < 0.5
 
 
 def test_an_axis_far_from_every_hint_is_kept() -> None:
