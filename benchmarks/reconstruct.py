@@ -100,18 +100,18 @@ def _exact_bake(
         v = np.asarray(m.vertices) @ Tp[:3, :3].T + Tp[:3, 3]
         vmap, idx, uv = xatlas.parametrize(v.astype(np.float32), np.asarray(m.faces, np.uint32))
         parts.append((v[np.asarray(vmap, np.int64)], np.asarray(idx, np.int64), np.asarray(uv)))
-    table = np.array([[-2.0, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]])
-    verts = np.concatenate([v for v, _, _ in parts] + [table])
+    # Every camera and every surface point stand above the table, so the meshes alone occlude.
     offsets = np.cumsum([0] + [len(v) for v, _, _ in parts])
-    faces = np.concatenate(
-        [f + o for (_, f, _), o in zip(parts, offsets[:-1], strict=True)]
-        + [np.array([[0, 1, 2], [0, 2, 3]]) + offsets[-1]]
+    whole = trimesh.Trimesh(
+        np.concatenate([v for v, _, _ in parts]),
+        np.concatenate([f + o for (_, f, _), o in zip(parts, offsets[:-1], strict=True)]),
+        process=False,
     )
     occluders = o3d.t.geometry.RaycastingScene()
     occluders.add_triangles(
-        o3d.core.Tensor(verts.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32))
+        o3d.core.Tensor(np.asarray(whole.vertices, np.float32)),
+        o3d.core.Tensor(np.asarray(whole.faces, np.uint32)),
     )
-    whole = trimesh.Trimesh(verts[: offsets[-1]], faces[:-2], process=False)
     gains = view_gains(
         np.asarray(whole.vertices), np.asarray(whole.vertex_normals), views, occluders
     )
